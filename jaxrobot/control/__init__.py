@@ -1,0 +1,1 @@
+"""Controllers: robot-agnostic (init, step) pairs."""

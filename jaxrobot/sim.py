@@ -1,0 +1,268 @@
+"""Closed-loop simulation in one ``lax.scan``.
+
+Sampled-data loop, the way a real controller runs: at ``t_k = k·dt`` the
+controller measures ``(y, ẏ)`` (optionally with additive noise), computes ``u_k``,
+which is held constant (zero-order hold) while the plant is integrated over
+``[t_k, t_k + dt]`` with ``substeps`` fixed RK4 steps of ``h = dt / substeps``.
+The disturbance ``d(t)`` is evaluated at the RK4 stage times.
+
+Divergence never raises inside ``jit``: a sample whose state becomes
+non-finite (or leaves ``|state| < bound``) is frozen at its last good state,
+its input is zeroed, and the trajectory carries ``diverged`` and
+``t_diverged`` (``inf`` when it never diverged). This keeps one bad member of a
+``vmap`` batch from poisoning the rest.
+
+Reverse mode over long horizons: ``remat="step"`` checkpoints every scan step
+(stores one carry per step, recomputes the RK4 internals); ``remat="segment"``
+nests two scans and checkpoints the outer body, so memory grows like √N.
+
+Entry points: :func:`simulate` is pure and traceable (wrap it in ``jit``,
+``vmap``, ``grad``); :func:`check_simulation` validates concrete inputs
+outside ``jit`` and raises ``ValueError`` naming the problem.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrobot.control.base import Controller, Observation, Reference
+from jaxrobot.plant import Plant
+
+Array = Any
+
+
+class SimConfig(NamedTuple):
+    """Static settings of a simulation (hashable; pass as a static argument)."""
+
+    dt: float = 1e-3  # control period [s]
+    substeps: int = 1  # RK4 steps per control period
+    horizon: float = 1.0  # simulated time [s]
+    remat: Optional[str] = None  # None | "step" | "segment"
+    bound: float = 1e6  # |state| above this counts as divergence
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.horizon / self.dt))
+
+
+class Trajectory(NamedTuple):
+    """Values at the start of each control period k = 0..N-1 (leading axis N)."""
+
+    t: Array  # (N,)
+    state: Array  # (N, n_s) true plant state
+    y: Array  # (N, n) true controlled coordinates
+    yd: Array  # (N, n) true rates
+    ref: Reference  # each (N, n)
+    u: Array  # (N, n_u) input held over [t_k, t_k + dt)
+    d: Array  # (N, n) generalized disturbance at t_k
+    info: dict  # controller's info, each (N, ...)
+    extras: dict  # plant's extras, each (N, ...)
+    final_state: Array  # (n_s,)
+    diverged: Array  # () bool
+    t_diverged: Array  # () first time the state was non-finite, inf if never
+
+    @property
+    def error(self) -> Array:
+        """Tracking error ``e = y − y_d``, (N, n)."""
+        return self.y - self.ref.y
+
+    @property
+    def error_rate(self) -> Array:
+        return self.yd - self.ref.yd
+
+
+def check_config(config: SimConfig) -> None:
+    """Raise ``ValueError`` for a step size, sub-step count or horizon that makes no sense."""
+    if not (isinstance(config.dt, (int, float)) and config.dt > 0 and math.isfinite(config.dt)):
+        raise ValueError(f"control period dt must be a positive finite float, got {config.dt!r}")
+    if not (isinstance(config.substeps, (int, np.integer)) and config.substeps >= 1):
+        raise ValueError(f"substeps must be an integer >= 1 so that dt divides into RK4 steps, got {config.substeps!r}")
+    if not config.horizon >= config.dt:
+        raise ValueError(f"horizon {config.horizon!r} s is shorter than one control period dt={config.dt!r} s")
+    ratio = config.horizon / config.dt
+    if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+        raise ValueError(f"horizon {config.horizon!r} s is not a whole number of control periods dt={config.dt!r} s")
+    if config.remat not in (None, "step", "segment"):
+        raise ValueError(f"remat must be None, 'step' or 'segment', got {config.remat!r}")
+
+
+def rk4_step(f: Callable[[Array, Array], Array], x: Array, t: Array, h: float) -> Array:
+    """One classical RK4 step of ``ẋ = f(t, x)``."""
+    k1 = f(t, x)
+    k2 = f(t + 0.5 * h, x + 0.5 * h * k1)
+    k3 = f(t + 0.5 * h, x + 0.5 * h * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def _zero_disturbance(n: int):
+    return lambda t: jnp.zeros((n,), dtype=jnp.result_type(t, float))
+
+
+def _segment_length(n: int) -> int:
+    """The divisor of n closest to √n (outer×inner = n exactly)."""
+    best, target = 1, math.sqrt(n)
+    for k in range(1, int(target) + 1):
+        if n % k == 0:
+            best = k
+    other = n // best
+    return best if abs(best - target) <= abs(other - target) else other
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    gains: Any,
+    plant_params: Any,
+    model_params: Any,
+    state0: Array,
+    reference: Callable[[Array], Reference],
+    disturbance: Optional[Callable[[Array], Array]] = None,
+    config: SimConfig = SimConfig(),
+    noise: Optional[Array] = None,
+    t0: float = 0.0,
+) -> Trajectory:
+    """Simulate the closed loop; pure and differentiable.
+
+    Args:
+      plant, controller: protocol objects (static).
+      gains: controller gains pytree.
+      plant_params: true-plant parameters; model_params: the controller's nominal ones.
+      state0: (n_s,) initial plant state.
+      reference: ``t -> Reference``; a ``jax.tree_util.Partial`` keeps its
+        parameters traced (vmappable) without recompiling.
+      disturbance: ``t -> d`` (n,), generalized disturbance; None for zero.
+      config: :class:`SimConfig` (static).
+      noise: optional (N, 2, n) additive measurement noise on (y, ẏ).
+    Returns:
+      :class:`Trajectory`.
+    """
+    check_config(config)
+    n_steps, dt, sub = config.n_steps, float(config.dt), int(config.substeps)
+    h = dt / sub
+    state0 = jnp.asarray(state0)
+    y0, yd0 = plant.output(plant_params, state0)
+    n = y0.shape[0]
+    if disturbance is None:
+        disturbance = _zero_disturbance(n)
+    if noise is not None and noise.shape != (n_steps, 2, n):
+        raise ValueError(f"noise must have shape {(n_steps, 2, n)}, got {noise.shape}")
+
+    def model_fn(y, yd):
+        return plant.control_model(model_params, y, yd)
+
+    def measure(state, t, eta):
+        y, yd = plant.output(plant_params, state)
+        if eta is not None:
+            y, yd = y + eta[0], yd + eta[1]
+        return Observation(t=t, y=y, yd=yd, ref=reference(t))
+
+    dtype = state0.dtype
+    t_start = jnp.asarray(t0, dtype)
+    eta0 = None if noise is None else noise[0]
+    cstate0 = controller.init(gains, measure(state0, t_start, eta0), model_fn)
+
+    def step(carry, xs):
+        state, cstate, ok, t_div = carry
+        k, eta = xs
+        t = t_start + k * dt
+        obs = measure(state, t, eta)
+        u, cstate_new, info = controller.step(gains, cstate, obs, model_fn, dt)
+        u = jnp.where(ok, u, jnp.zeros_like(u))
+
+        def f(tau, x):
+            return plant.dynamics(plant_params, x, u, disturbance(tau))
+
+        x = state
+        for i in range(sub):
+            x = rk4_step(f, x, t + i * h, h)
+        x = plant.project(plant_params, x)
+        good = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.abs(x) < config.bound) & jnp.all(jnp.isfinite(u))
+        ok_new = ok & good
+        t_div = jnp.where(ok & ~good, t + dt, t_div)
+        x_safe = jnp.where(ok_new, x, state)
+        cstate_safe = jax.tree_util.tree_map(lambda a, b: jnp.where(ok_new, a, b), cstate_new, cstate)
+        y, yd = plant.output(plant_params, state)
+        d_t = disturbance(t)
+        record = dict(
+            t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u, d=d_t, info=info,
+            extras=plant.extras(plant_params, state, u, d_t),
+        )
+        return (x_safe, cstate_safe, ok_new, t_div), record
+
+    carry0 = (state0, cstate0, jnp.asarray(True), jnp.asarray(jnp.inf, dtype))
+    ks = jnp.arange(n_steps, dtype=dtype)
+    xs = (ks, noise)
+
+    if config.remat == "segment":
+        inner_len = _segment_length(n_steps)
+        outer_len = n_steps // inner_len
+
+        @jax.checkpoint
+        def outer(carry, xs_seg):
+            return jax.lax.scan(step, carry, xs_seg)
+
+        xs_seg = jax.tree_util.tree_map(lambda a: a.reshape((outer_len, inner_len) + a.shape[1:]), xs)
+        carry, rec = jax.lax.scan(outer, carry0, xs_seg)
+        rec = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), rec)
+    else:
+        body = jax.checkpoint(step) if config.remat == "step" else step
+        carry, rec = jax.lax.scan(body, carry0, xs)
+
+    final_state, _, ok, t_div = carry
+    return Trajectory(
+        t=rec["t"], state=rec["state"], y=rec["y"], yd=rec["yd"], ref=rec["ref"], u=rec["u"],
+        d=rec["d"], info=rec["info"], extras=rec["extras"], final_state=final_state,
+        diverged=~ok, t_diverged=t_div,
+    )
+
+
+def check_simulation(
+    plant: Plant,
+    plant_params: Any,
+    model_params: Any,
+    state0: Array,
+    reference: Callable[[Array], Reference],
+    config: SimConfig,
+) -> None:
+    """Validate concrete simulation inputs outside ``jit``; raise ``ValueError``.
+
+    Checks the config, that the initial state and reference are finite and of
+    consistent shapes, and that the nominal mass matrix at the initial point is
+    symmetric positive definite.
+    """
+    check_config(config)
+    state0 = np.asarray(state0)
+    if state0.ndim != 1:
+        raise ValueError(f"state0 must be a vector (n_s,), got shape {state0.shape}")
+    if not np.all(np.isfinite(state0)):
+        raise ValueError("state0 contains non-finite values")
+    y, yd = plant.output(plant_params, jnp.asarray(state0))
+    n = y.shape[0]
+    ref = reference(jnp.asarray(0.0))
+    for name, value in zip(ref._fields, ref):
+        if np.shape(value) != (n,):
+            raise ValueError(f"reference.{name} must have shape ({n},), got {np.shape(value)}")
+        if not np.all(np.isfinite(np.asarray(value))):
+            raise ValueError(f"reference.{name} is not finite at t=0")
+    model = plant.control_model(model_params, y, yd)
+    check_spd(model.M, "nominal mass matrix M(y0)")
+
+
+def check_spd(M: Array, what: str = "mass matrix") -> None:
+    """Raise ``ValueError`` unless M is a finite symmetric positive-definite matrix."""
+    M = np.asarray(M)
+    if M.ndim != 2 or M.shape[0] != M.shape[1]:
+        raise ValueError(f"{what} must be square, got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ValueError(f"{what} is not finite")
+    scale = max(np.max(np.abs(M)), 1e-300)
+    if np.max(np.abs(M - M.T)) > 1e-8 * scale:
+        raise ValueError(f"{what} is not symmetric (max asymmetry {np.max(np.abs(M - M.T)):.3g})")
+    eig = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if eig[0] <= 1e-12 * scale:
+        raise ValueError(f"{what} is not positive definite (smallest eigenvalue {eig[0]:.3g})")
