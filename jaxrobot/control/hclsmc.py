@@ -1,0 +1,139 @@
+"""Hyperbolic-convergence-law sliding-mode control (HCLSMC, seed 000), MODELS.md §3.
+
+Integral sliding surface and control, element-wise gains (n,)::
+
+    e = y − y_d,   s = ė + Λ1 e + Λ2 ∫₀ᵗ e dt
+    F = M (ÿ_d − Λ1 ė − Λ2 e − R(s)) + h − d̂,   u = B⁻¹ F
+    R(s) = k1 tanh(α s) + k2 |s|^p sinh(β s)      (reaching.double_hyperbolic)
+
+With the exact model ``ṡ = −R(s) + M⁻¹(d − d̂)``; on ``s = 0`` the error obeys
+``ë + Λ1 ė + Λ2 e = 0`` (differentiated surface), so ``Λ1 = 2ω``, ``Λ2 = ω²``
+places a double pole at ``−ω``. ``d̂ = M z2`` comes from the HCL
+sliding-mode disturbance observer (:mod:`jaxrobot.control.observer`) when
+``observer=True``, else ``d̂ = 0``.
+
+Discretisation: the integral ``∫e`` is accumulated by forward Euler at the
+control period (``I_{k+1} = I_k + dt e_k``) and starts at 0 (so
+``s(0) = ė(0) + Λ1 e(0)``: the reaching phase is part of the response, as in
+the seed). No ``sign`` appears in this law, so ``sign_eps`` is accepted for a
+uniform factory signature and has no effect.
+
+Default gains for scenario U (3UPS/PU, see :mod:`jaxrobot.control.registry`)
+were chosen as documented in ``registry.py``.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrobot.control import observer as obs_lib
+from jaxrobot.control.base import Controller, check_positive
+from jaxrobot.control.reaching import double_hyperbolic
+
+Array = Any
+
+
+class HCLSMCGains(NamedTuple):
+    """Controller gains; each (n,) except the scalar power ``p``."""
+
+    lam1: Array  # Λ1 [1/s]
+    lam2: Array  # Λ2 [1/s²]
+    k1: Array  # reaching law, near-surface magnitude [m/s²]
+    alpha: Array  # near-surface slope factor, R'(0) = k1·alpha [1/s]·[s/m]
+    k2: Array  # far-field magnitude
+    beta: Array  # far-field growth rate
+    p: Array  # () power of |s|, > 0
+
+
+class HCLSMCObserverGains(NamedTuple):
+    """:class:`HCLSMCGains` followed by :class:`observer.ObserverGains` (flat, for the tuner)."""
+
+    lam1: Array
+    lam2: Array
+    k1: Array
+    alpha: Array
+    k2: Array
+    beta: Array
+    p: Array
+    L: Array
+    k1o: Array
+    alpha_o: Array
+    k2o: Array
+    beta_o: Array
+    p_o: Array
+
+
+class HCLSMCState(NamedTuple):
+    integral: Array  # (n,) ∫e dt
+    obs: Any  # ObserverState, or () without observer
+
+
+VECTOR_GAINS = ("lam1", "lam2", "k1", "alpha", "k2", "beta")
+SCALAR_GAINS = ("p",)
+
+
+def controller_gains(gains) -> HCLSMCGains:
+    return HCLSMCGains(*(getattr(gains, f) for f in HCLSMCGains._fields))
+
+
+def observer_gains(gains: HCLSMCObserverGains) -> obs_lib.ObserverGains:
+    return obs_lib.ObserverGains(*(getattr(gains, f) for f in obs_lib.ObserverGains._fields))
+
+
+def validate(gains) -> None:
+    """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
+    shape = np.shape(gains.lam1)
+    if len(shape) != 1:
+        raise ValueError(f"gain 'lam1' must be a vector (n,), got shape {shape}")
+    check_positive(gains, VECTOR_GAINS, shape=shape)
+    check_positive(gains, SCALAR_GAINS, shape=())
+    if isinstance(gains, HCLSMCObserverGains):
+        obs_lib.validate(observer_gains(gains))
+        if np.shape(gains.L) != shape:
+            raise ValueError(f"gain 'L' must have shape {shape} like 'lam1', got {np.shape(gains.L)}")
+
+
+def _check_length(gains, n: int) -> None:
+    # trace-time check: a (1,)-shaped gain would otherwise broadcast silently
+    if np.shape(gains.lam1) != (n,):
+        raise ValueError(f"gain 'lam1' has shape {np.shape(gains.lam1)}, the plant has n={n} coordinates")
+
+
+def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_substeps: int = 4) -> Controller:
+    """HCLSMC; ``observer=True`` expects :class:`HCLSMCObserverGains`, else :class:`HCLSMCGains`.
+
+    ``observer_substeps`` (static): Euler sub-steps of the observer per control period.
+    ``sign_eps`` is unused (the law has no ``sign``).
+    """
+    del sign_eps
+    n_sub = int(observer_substeps)
+    if n_sub < 1:
+        raise ValueError(f"observer_substeps must be >= 1, got {observer_substeps!r}")
+
+    def init(gains, obs, model_fn) -> HCLSMCState:
+        del model_fn
+        _check_length(gains, obs.y.shape[0])
+        ostate = obs_lib.init(obs.yd) if observer else ()
+        return HCLSMCState(integral=jnp.zeros_like(obs.y), obs=ostate)
+
+    def step(gains, state: HCLSMCState, obs, model_fn, dt):
+        g = controller_gains(gains)
+        model = model_fn(obs.y, obs.yd)
+        ref = obs.ref
+        e, ed = obs.y - ref.y, obs.yd - ref.yd
+        if observer:
+            ostate = obs_lib.advance(observer_gains(gains), state.obs, obs.yd, dt, n_sub)
+            d_hat = obs_lib.estimate(ostate, model.M)
+        else:
+            d_hat = jnp.zeros_like(e)
+        s = ed + g.lam1 * e + g.lam2 * state.integral
+        R = double_hyperbolic(s, g.k1, g.alpha, g.k2, g.beta, g.p)
+        F = model.M @ (ref.ydd - g.lam1 * ed - g.lam2 * e - R) + model.h - d_hat
+        u = jnp.linalg.solve(model.B, F)
+        new_obs = obs_lib.record(ostate, model.M, model.h, F, obs.yd) if observer else ()
+        new_state = HCLSMCState(integral=state.integral + dt * e, obs=new_obs)
+        return u, new_state, {"s": s, "F": F, "d_hat": d_hat}
+
+    return Controller(init=init, step=step, validate=validate)

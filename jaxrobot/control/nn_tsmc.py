@@ -1,0 +1,238 @@
+"""RBF-network nonsingular terminal sliding-mode control (NN-TSMC, seed 001).
+
+After Feng, Yu & Man (Automatica 2002), as fixed in MODELS.md §3. On the
+nominal model ``M(y) ÿ + h(y, ẏ) = B u`` with ``e = y − y_d``, element-wise
+with ``r = p_t/q_t ∈ (1, 2)`` and ``x^[r] = |x|^r sign(x)``::
+
+    s  = e + Γ⁻¹ ė^[r]
+    F  = M (ÿ_d − Γ r⁻¹ ė^[2−r] − K̂ ⊙ sign(s)) + h − f̂,     u = B⁻¹ F
+    f̂  = Ŵᵀ φ(x)                      (RBF network, :mod:`jaxrobot.control.rbf`)
+    Ŵ' = Γ_w φ(x) s̄ᵀ − σ Γ_w Ŵ,       K̂' = γ_K |s̄|
+    s̄  = M⁻¹ diag((r/Γ) |ė|^(r−1)) s
+
+Sign convention (checked by a Lyapunov test). The true plant is
+``M ÿ + h = B u + f`` where ``f`` is the unmodelled force *as it enters* the
+actuated coordinates (for the 3-RRC the C-joint friction ``Tᵀ C``, negative
+for positive velocity). With the law above ``ë = −Γ r⁻¹ ė^[2−r] − K̂ sign(s)
++ M⁻¹ (f − f̂)`` and, because ``|ė|^(r−1) ė^[2−r] = ė``,
+``ṡ = D (−K̂ sign(s) + M⁻¹ (f − f̂))`` with ``D = diag((r/Γ)|ė|^(r−1)) ≥ 0``.
+For ``f = W*ᵀ φ`` and ``W̃ = W* − Ŵ``, ``V = ½ sᵀs + ½ tr(W̃ᵀ Γ_w⁻¹ W̃)`` gives
+``V̇ = −Σ D_i K̂_i |s_i| + s̄ᵀ W̃ᵀ φ − tr(W̃ᵀ Γ_w⁻¹ Ŵ')`` since
+``sᵀ D M⁻¹ = s̄ᵀ``; the weight law cancels the cross term (σ = 0), so ``f̂``
+converges towards ``+f``: the estimate *is* the force (``info["d_hat"]`` is
+directly comparable with ``Tᵀ C``) and ``−f̂`` in ``F`` cancels it. The
+σ-term adds ``σ tr(W̃ᵀ Ŵ)`` which bounds ``Ŵ`` (no parameter drift under
+the approximation error) at the price of a small bias. The switching-gain law
+``K̂' = γ_K |s̄|`` is MODELS.md's form; the Lyapunov switching term is
+``Σ K̂_i |(D s)_i|``, so ``γ_K |D s|`` would be the exactly matched choice —
+both are non-negative and vanish with ``s``; we keep the spec's.
+
+Why the network sees the measured ``(y, ẏ)`` and not ``(e, ė)`` (MODELS.md
+allows both). The force to learn, ``Tᵀ C(q, q̇)``, is a static function of the
+robot's configuration and velocity, i.e. of ``(y, ẏ)`` (the passive
+coordinates follow from ``y`` and ``ẏ``). With ``x = (y, ẏ)`` the ideal weights
+``W*`` are constant, which is exactly the Lyapunov argument's assumption, and
+what is learned on one pass of a periodic reference is reused on the next.
+With ``x = (e, ė)`` the same force is ``f(y_d(t) + e, ẏ_d(t) + ė)``: once the
+errors are small ``φ(e, ė) ≈ φ(0, 0)`` is constant, the network degenerates to
+one time-varying bias per output, ``W*`` becomes time varying and the
+adaptation has to re-learn the force as fast as the reference moves (it acts
+as a high-gain integrator and lags). ``factory(inputs="error")`` is kept for
+comparison. Each input is divided by ``in_scale`` (a gain) before the network,
+so that one isotropic width means the same in every direction.
+
+Discretisation (the controller runs at the sampled period ``dt``): ``F`` uses
+the current ``Ŵ_k, K̂_k``; then ``Ŵ_{k+1} = (Ŵ_k + dt Γ_w φ s̄ᵀ)/(1 + dt σ Γ_w)``
+(the leak is integrated implicitly, so it is stable for any ``σ Γ_w dt``, and a
+norm bound ``|Ŵ| ≤ sup|φ||s̄|/σ`` holds exactly), ``K̂_{k+1} = K̂_k + dt γ_K |s̄|``.
+
+Gradient safety. ``r − 1`` and ``2 − r`` lie in (0, 1), so ``|ė|^(r−1)`` and
+``ė^[2−r]`` are finite at ``ė = 0`` but have infinite slope there; they go
+through :func:`base.abs_pow` / :func:`base.sig_pow` (double ``where``), whose
+gradient at exactly 0 is the subgradient 0. The ratio ``r`` is a gain (array):
+``p_t, q_t`` odd in Feng et al. only make ``ė^{p/q}`` real for ``ė < 0``, which
+the signed power does for any real ``r``.
+
+Default gains (:func:`default_gains`, 3-RRC scenario R: θ1 = (θ11, θ21, θ31),
+controller model without friction): see the "Tuning" notes there.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Optional
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrobot.control import rbf
+from jaxrobot.control.base import Controller, Observation, abs_pow, check_positive, safe_abs, sig_pow, sign
+from jaxrobot.plant import apply_input_matrix_inverse
+
+Array = Any
+
+
+class NNTSMCGains(NamedTuple):
+    """Gains of NN-TSMC; n controlled coordinates, n_c RBF centres, n_in = 2n."""
+
+    gamma: Array  # (n,) Γ, surface slope
+    ratio: Array  # () or (n,) r = p_t/q_t, 1 < r < 2
+    gamma_w: Array  # () or (n,) Γ_w, weight adaptation rate (per output)
+    sigma: Array  # () σ >= 0, σ-modification leak
+    gamma_k: Array  # () or (n,) γ_K, switching-gain adaptation rate
+    k0: Array  # (n,) K̂(0), initial switching gain [rad/s² for the 3-RRC]
+    centres: Array  # (n_c, 2n) RBF centres in normalised input units
+    widths: Array  # (n_c,) RBF widths in normalised input units
+    in_scale: Array  # (2n,) input x = (y, ẏ) / in_scale (or (e, ė) / in_scale)
+    w0: Optional[Array] = None  # (n_c, n) Ŵ(0); None means zeros
+
+
+class NNTSMCState(NamedTuple):
+    W: Array  # (n_c, n) RBF output weights Ŵ
+    k_hat: Array  # (n,) adaptive switching gain K̂
+
+
+def make_gains(
+    n: int = 3,
+    gamma=10.0,
+    ratio=5.0 / 3.0,
+    gamma_w=1.0,
+    sigma=0.01,
+    gamma_k=1.0,
+    k0=0.5,
+    counts=(1, 1, 1, 5, 5, 5),
+    lo=-1.0,
+    hi=1.0,
+    width=1.0,
+    in_scale=1.0,
+    w0=None,
+) -> NNTSMCGains:
+    """Gains with a grid of RBF centres over ``[lo, hi]`` (normalised units).
+
+    ``counts`` (static, one per input, length 2n) is the grid; ``width`` is in
+    units of the grid spacing (see :func:`rbf.grid`). Scalars broadcast.
+    """
+    n_in = 2 * n
+    lo_v, hi_v = np.broadcast_to(np.asarray(lo, float), (n_in,)), np.broadcast_to(np.asarray(hi, float), (n_in,))
+    net = rbf.grid(lo_v, hi_v, counts, n_out=n, width=width)
+    vec = lambda v: jnp.broadcast_to(jnp.asarray(v, float), (n,))
+    return NNTSMCGains(
+        gamma=vec(gamma), ratio=jnp.asarray(ratio, float), gamma_w=jnp.asarray(gamma_w, float),
+        sigma=jnp.asarray(sigma, float), gamma_k=jnp.asarray(gamma_k, float), k0=vec(k0),
+        centres=net.c, widths=net.b, in_scale=jnp.broadcast_to(jnp.asarray(in_scale, float), (n_in,)),
+        w0=None if w0 is None else jnp.asarray(w0, float),
+    )
+
+
+def default_gains() -> NNTSMCGains:
+    """Hand-tuned gains for the 3-RRC, scenario R (see module docstring)."""
+    return make_gains(n=3)
+
+
+def _net_input(gains: NNTSMCGains, obs: Observation, inputs: str) -> Array:
+    if inputs == "measured":
+        z = jnp.concatenate([obs.y, obs.yd])
+    else:
+        z = jnp.concatenate([obs.y - obs.ref.y, obs.yd - obs.ref.yd])
+    return z / gains.in_scale
+
+
+def nn_tsmc(
+    sign_eps: Optional[float] = None,
+    use_network: bool = True,
+    adapt_gain: bool = True,
+    inputs: str = "measured",
+) -> Controller:
+    """NN-TSMC controller.
+
+    Args (static):
+      sign_eps: None for the exact ``sign(s)``; a float for ``tanh(s/ε)``.
+      use_network: False drops the RBF estimate (``f̂ = 0``, no weight update).
+      adapt_gain: False keeps ``K̂ = K̂(0)``.
+      inputs: ``"measured"`` (network input ``(y, ẏ)``, default) or ``"error"``
+        (``(e, ė)``).
+    info per step: ``s`` (n,), ``F`` (n,), ``d_hat`` (n,) = f̂, ``k_hat`` (n,)
+    (the values used at this step), ``w_norm`` () = ``|Ŵ|_F``.
+    """
+    if inputs not in ("measured", "error"):
+        raise ValueError(f"inputs must be 'measured' or 'error', got {inputs!r}")
+
+    def init(gains: NNTSMCGains, obs: Observation, model_fn) -> NNTSMCState:
+        n, n_c = obs.y.shape[0], gains.widths.shape[0]
+        dtype = jnp.result_type(obs.y, float)
+        W = jnp.zeros((n_c, n), dtype) if gains.w0 is None else jnp.asarray(gains.w0, dtype)
+        if W.shape != (n_c, n):
+            raise ValueError(f"gain 'w0' must have shape {(n_c, n)}, got {W.shape}")
+        return NNTSMCState(W=W, k_hat=jnp.broadcast_to(jnp.asarray(gains.k0, dtype), (n,)))
+
+    def step(gains: NNTSMCGains, state: NNTSMCState, obs: Observation, model_fn, dt: float):
+        model = model_fn(obs.y, obs.yd)
+        e, ed = obs.y - obs.ref.y, obs.yd - obs.ref.yd
+        r, gam = gains.ratio, gains.gamma
+        s = e + sig_pow(ed, r) / gam
+        if use_network:
+            net = rbf.RBF(c=gains.centres, b=gains.widths, W=state.W)
+            phi = rbf.features(net, _net_input(gains, obs, inputs))
+            f_hat = state.W.T @ phi
+        else:
+            f_hat = jnp.zeros_like(e)
+        v = obs.ref.ydd - (gam / r) * sig_pow(ed, 2.0 - r) - state.k_hat * sign(s, sign_eps)
+        F = model.M @ v + model.h - f_hat
+        u = apply_input_matrix_inverse(model, F)
+
+        # s̄ = M⁻¹ D s: the sliding variable as the force error drives it (ṡ = D M⁻¹ f̃ + ...).
+        s_bar = jnp.linalg.solve(model.M, (r / gam) * abs_pow(ed, r - 1.0) * s)
+        W_new = state.W
+        if use_network:
+            W_new = (state.W + dt * gains.gamma_w * jnp.outer(phi, s_bar)) / (1.0 + dt * gains.sigma * gains.gamma_w)
+        k_new = state.k_hat + dt * gains.gamma_k * safe_abs(s_bar) if adapt_gain else state.k_hat
+        ss = jnp.sum(state.W**2)
+        w_norm = jnp.where(ss == 0, 0.0, jnp.sqrt(jnp.where(ss == 0, 1.0, ss)))
+        info = {"s": s, "F": F, "d_hat": f_hat, "k_hat": state.k_hat, "w_norm": w_norm}
+        return u, NNTSMCState(W=W_new, k_hat=k_new), info
+
+    def validate(gains: NNTSMCGains) -> None:
+        _validate(gains, use_network, adapt_gain)
+
+    return Controller(init=init, step=step, validate=validate)
+
+
+def ntsmc(sign_eps: Optional[float] = None) -> Controller:
+    """Plain NTSMC: no network, fixed switching gain ``K̂ = K̂(0)``."""
+    return nn_tsmc(sign_eps=sign_eps, use_network=False, adapt_gain=False)
+
+
+def validate(gains: NNTSMCGains) -> None:
+    """Raise ``ValueError`` naming the first bad gain (call outside ``jit``)."""
+    _validate(gains, True, True)
+
+
+def _validate(gains: NNTSMCGains, use_network: bool, adapt_gain: bool) -> None:
+    gamma = np.asarray(gains.gamma)
+    if gamma.ndim != 1:
+        raise ValueError(f"gain 'gamma' must be a vector (n,), got shape {gamma.shape}")
+    n = gamma.shape[0]
+    check_positive(gains, ("gamma", "k0"), shape=(n,))
+    for name in ("ratio",) + (("gamma_k",) if adapt_gain else ()) + (("gamma_w",) if use_network else ()):
+        if np.shape(getattr(gains, name)) not in ((), (n,)):
+            raise ValueError(f"gain {name!r} must be a scalar or have shape ({n},), got {np.shape(getattr(gains, name))}")
+        check_positive(gains, (name,))
+    ratio = np.asarray(gains.ratio)
+    if np.any(ratio <= 1.0) or np.any(ratio >= 2.0):
+        raise ValueError(f"gain 'ratio' (p_t/q_t) must lie strictly between 1 and 2, got {ratio}")
+    if not use_network:
+        return
+    sigma = np.asarray(gains.sigma)
+    if sigma.shape != () or not np.isfinite(sigma) or sigma < 0:
+        raise ValueError(f"gain 'sigma' must be a finite scalar >= 0, got {sigma}")
+    check_positive(gains, ("in_scale",), shape=(2 * n,))
+    c, b = np.asarray(gains.centres), np.asarray(gains.widths)
+    if c.ndim != 2 or c.shape[1] != 2 * n:
+        raise ValueError(f"gain 'centres' must have shape (n_c, {2 * n}), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError("gain 'centres' must be finite")
+    check_positive(gains, ("widths",), shape=(c.shape[0],))
+    if gains.w0 is not None:
+        w0 = np.asarray(gains.w0)
+        if w0.shape != (c.shape[0], n):
+            raise ValueError(f"gain 'w0' must have shape {(c.shape[0], n)}, got {w0.shape}")
+        if not np.all(np.isfinite(w0)):
+            raise ValueError("gain 'w0' must be finite")
