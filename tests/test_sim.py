@@ -1,32 +1,18 @@
 """Closed-loop simulator: integrator order, sampled-data PD against the exact
 discrete-time solution, vmap/jit/grad behaviour, divergence flags, remat."""
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 import pytest
 
-from jaxrobot.control.base import Controller, Reference
 from jaxrobot.robots import linear
 from jaxrobot.scenarios import harmonic_disturbance, sinusoid_reference
 from jaxrobot.sim import SimConfig, check_simulation, rk4_step, simulate
+from pdutil import PD, PDGains, zero_reference
 
 
-class PDGains(NamedTuple):
-    kp: jnp.ndarray
-    kd: jnp.ndarray
-
-
-def _pd_step(gains, state, obs, model_fn, dt):
-    e, ed = obs.y - obs.ref.y, obs.yd - obs.ref.yd
-    u = -gains.kp * e - gains.kd * ed
-    return u, state, {"s": ed + e}
-
-
-PD = Controller(init=lambda gains, obs, model_fn: (), step=_pd_step)
-ZERO = sinusoid_reference(np.zeros(1), np.zeros(1), np.ones(1), np.zeros(1))
+ZERO = zero_reference(1)
 
 
 def test_rk4_is_fourth_order():
@@ -138,12 +124,13 @@ def _loss(gains, remat=None, horizon=1.0):
 def test_gradient_wrt_gain_matches_finite_differences():
     g = PDGains(jnp.array([20.0, 30.0]), jnp.array([5.0, 6.0]))
     grad = jax.grad(_loss)(g)
+    loss = jax.jit(_loss)
     for name in g._fields:
         for i in range(2):
             h = 1e-5
             gp = g._replace(**{name: getattr(g, name).at[i].add(h)})
             gm = g._replace(**{name: getattr(g, name).at[i].add(-h)})
-            fd = (_loss(gp) - _loss(gm)) / (2 * h)
+            fd = (loss(gp) - loss(gm)) / (2 * h)
             np.testing.assert_allclose(getattr(grad, name)[i], fd, rtol=1e-6, atol=1e-12)
 
 

@@ -1,0 +1,146 @@
+"""Tuner: converges to the LQR-optimal PD, gradients of the batched risk,
+constraints and frozen gains, checkpoint/resume, config errors."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrobot.robots import linear
+from jaxrobot.scenarios import Scenario
+from jaxrobot.sim import SimConfig
+from pdutil import PD, PDGains, zero_reference
+from tuning import objective, trainer, transforms
+from tuning.cli import parse_weights
+from tuning.problem import Batch, Problem
+
+DT = 0.01
+X0 = jnp.array([[1.0, 0.0], [0.0, 1.0], [-0.6, 0.8], [0.4, -1.0]])
+
+
+def _problem(horizon=8.0, base=PDGains(jnp.array([3.0]), jnp.array([1.0]))):
+    params = linear.default_params(n=1)
+    sc = Scenario(linear.plant, params, params, X0[0], zero_reference(1), None,
+                  SimConfig(dt=DT, horizon=horizon))
+    return Problem(sc, PD, base, {"kp": "positive", "kd": "positive"}, linear.scale_inertia, jnp.zeros(1))
+
+
+def _batch(x0=X0):
+    params = linear.default_params(n=1)
+    B = x0.shape[0]
+    pp = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), params)
+    from jaxrobot.scenarios import harmonic_disturbance
+
+    dist = harmonic_disturbance(jnp.zeros((B, 1, 1)), jnp.ones((B, 1, 1)), jnp.zeros((B, 1, 1)))
+    return Batch(pp, x0, dist, None, jnp.ones(B))
+
+
+def _dlqr(r):
+    # Sampled (ZOH) double integrator, cost Σ y_k² + r u_k²: discrete Riccati by fixed point.
+    A = np.array([[1.0, DT], [0.0, 1.0]])
+    B = np.array([[DT**2 / 2], [DT]])
+    Q = np.diag([1.0, 0.0])
+    P = Q.copy()
+    for _ in range(20000):
+        K = np.linalg.solve(r + B.T @ P @ B, B.T @ P @ A)
+        P = Q + A.T @ P @ (A - B @ K)
+    return K[0]
+
+
+def test_tuning_converges_to_lqr_optimal_pd():
+    r = 0.01
+    weights = objective.LossWeights(ise=1.0, stable=0.0, chatter=0.0, effort=r, diverged=0.0)
+    cfg = trainer.TrainConfig(iterations=300, learning_rate=0.05, decay=0.1, clip_norm=10.0, normalise=False)
+    gains, state, _ = trainer.train(_problem(), ["kp", "kd"], _batch(), weights, cfg, progress=False)
+    k_opt = _dlqr(r)  # ≈ (9.5, 4.4) for r = 0.01, dt = 0.01
+    np.testing.assert_allclose([float(gains.kp[0]), float(gains.kd[0])], k_opt, rtol=0.02)
+    assert state.history[-1] < state.history[0]
+
+
+def test_gradient_of_batched_cvar_loss_matches_finite_differences():
+    prob = _problem(horizon=2.0)
+    weights = objective.LossWeights(ise=1.0, stable=0.5, chatter=1e-4, effort=0.01)
+    cfg = trainer.TrainConfig(risk="cvar", alpha=0.5, normalise=False)
+    loss = trainer.make_loss(prob, weights, cfg)
+    batch = _batch()
+    theta = {"kp": jnp.array([0.3]), "kd": jnp.array([-0.2])}
+    f = jax.jit(lambda th: loss(th, batch, None)[0])
+    g = jax.grad(f)(theta)
+    for k in theta:
+        h = 1e-6
+        fd = (f({**theta, k: theta[k] + h}) - f({**theta, k: theta[k] - h})) / (2 * h)
+        np.testing.assert_allclose(g[k], fd, rtol=1e-5)
+
+
+def test_cvar_is_mean_of_the_worst_tail():
+    losses = jnp.arange(10.0)
+    assert float(objective.risk(losses, "cvar", 0.8)) == pytest.approx(8.5)
+    assert float(objective.risk(losses, "mean")) == pytest.approx(4.5)
+    with pytest.raises(ValueError, match="risk measure"):
+        objective.risk(losses, "max")
+
+
+def test_frozen_gains_stay_frozen_and_positive_gains_stay_positive():
+    weights = objective.LossWeights(ise=1.0, stable=0.0, effort=0.01)
+    cfg = trainer.TrainConfig(iterations=20, learning_rate=2.0, clip_norm=100.0)  # violent steps
+    gains, _, _ = trainer.train(_problem(horizon=2.0), ["kd"], _batch(), weights, cfg, progress=False)
+    assert float(gains.kp[0]) == 3.0
+    assert float(gains.kd[0]) > 0 and float(gains.kd[0]) != 1.0
+
+
+def test_interval_transform_round_trip_and_bounds():
+    base = PDGains(jnp.array([1.5]), jnp.array([2.0]))
+    cons = {"kp": ("interval", 1.0, 2.0), "kd": "positive"}
+    theta = transforms.init_params(base, ["kp", "kd"], cons)
+    np.testing.assert_allclose(transforms.to_gains(theta, base, cons).kp, 1.5, rtol=1e-12)
+    far = transforms.to_gains({"kp": jnp.array([50.0]), "kd": jnp.array([-50.0])}, base, cons)
+    assert 1.0 < float(far.kp[0]) <= 2.0 and float(far.kd[0]) > 0
+
+
+def test_resume_equals_uninterrupted_run(tmp_path):
+    prob, batch = _problem(horizon=1.0), _batch()
+    weights = objective.LossWeights(ise=1.0, stable=1.0, effort=0.01)
+    cfg = trainer.TrainConfig(iterations=8, learning_rate=0.1, checkpoint_every=2)
+    full, st_full, _ = trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False,
+                                     checkpoint_path=str(tmp_path / "a.npz"))
+    ck = str(tmp_path / "b.npz")
+    trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False, checkpoint_path=ck, stop_after=3)
+    resumed, st_res, _ = trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False,
+                                       checkpoint_path=ck, resume=True)
+    assert st_res.step == 8
+    np.testing.assert_array_equal(resumed.kp, full.kp)
+    np.testing.assert_array_equal(resumed.kd, full.kd)
+    np.testing.assert_array_equal(st_res.history, st_full.history)
+
+
+def test_corrupt_or_foreign_checkpoint_raises(tmp_path):
+    prob, batch = _problem(horizon=0.5), _batch()
+    weights = objective.LossWeights()
+    cfg = trainer.TrainConfig(iterations=2)
+    ck = tmp_path / "c.npz"
+    ck.write_bytes(b"this is not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt checkpoint"):
+        trainer.train(prob, ["kp"], batch, weights, cfg, progress=False, checkpoint_path=str(ck), resume=True)
+    trainer.train(prob, ["kp"], batch, weights, cfg, progress=False, checkpoint_path=str(ck))
+    with pytest.raises(ValueError, match="different run configuration"):
+        trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False, checkpoint_path=str(ck), resume=True)
+    with pytest.raises(ValueError, match="no checkpoint"):
+        trainer.train(prob, ["kp"], batch, weights, cfg, progress=False,
+                      checkpoint_path=str(tmp_path / "missing.npz"), resume=True)
+
+
+def test_invalid_configuration_raises():
+    prob, batch = _problem(horizon=0.5), _batch()
+    with pytest.raises(ValueError, match="unknown gain 'kx'"):
+        trainer.train(prob, ["kx"], batch, progress=False)
+    with pytest.raises(ValueError, match="loss weight 'effort'"):
+        trainer.train(prob, ["kp"], batch, objective.LossWeights(effort=-1.0), progress=False)
+    with pytest.raises(ValueError, match="unknown loss weight 'speed'"):
+        parse_weights("speed=1")
+    with pytest.raises(ValueError, match="iterations"):
+        trainer.train(prob, ["kp"], batch, cfg=trainer.TrainConfig(iterations=0), progress=False)
+    with pytest.raises(ValueError, match="must start positive"):
+        transforms.init_params(PDGains(jnp.array([-1.0]), jnp.array([1.0])), ["kp"], {"kp": "positive"})
+    from tuning.problem import named_problem
+
+    with pytest.raises(ValueError, match="unknown robot 'hexapod'"):
+        named_problem("hexapod", "ctc")

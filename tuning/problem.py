@@ -1,0 +1,109 @@
+"""A tuning problem: a scenario, a controller, its starting gains, which gains
+move and how they are constrained, and batches of perturbed rollouts.
+
+A :class:`Batch` is the per-rollout data that differs across a batch (true
+plant parameters, initial state, disturbance, measurement noise), each leaf
+with a leading batch axis; :func:`rollout_batch` ``vmap``s the simulator over it.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+
+from jaxrobot import scenarios as sc
+from jaxrobot.control.base import Controller
+from jaxrobot.sim import simulate
+
+Array = Any
+
+
+class Problem(NamedTuple):
+    scenario: sc.Scenario
+    controller: Controller
+    base_gains: Any  # gains NamedTuple: starting point and frozen values
+    constraints: dict  # gain name -> "positive" | ("interval", lo, hi) | "real"
+    scale_inertia: Callable  # (params, factor) -> params of the robot
+    nominal_amplitude: Array  # (n,) disturbance amplitudes the sampler scales
+    e_scale: Any = 1.0  # per-coordinate error scale of the loss
+    u_scale: Any = 1.0  # per-input scale of the loss
+
+
+class Batch(NamedTuple):
+    plant_params: Any
+    state0: Array  # (B, n_s)
+    disturbance: Any  # Partial with (B, ...) leaves
+    noise: Optional[Array]  # (B, N, 2, n) or None
+    mass_scale: Array  # (B,)
+
+
+def make_batch(problem: Problem, key: Array, n: int, cfg: sc.SamplerConfig) -> Batch:
+    """Draw ``n`` perturbed rollouts of the problem's scenario from ``key``."""
+    k_pert, k_noise = jax.random.split(key)
+    pert = sc.sample_perturbations(k_pert, n, problem.nominal_amplitude, cfg)
+    keys = jax.random.split(k_noise, n)
+    pp, s0, dist, noise = jax.vmap(lambda p, k: sc.perturbed_inputs(problem.scenario, problem.scale_inertia, p, k))(pert, keys)
+    has_noise = bool(jnp.any(pert.noise_std != 0))
+    return Batch(pp, s0, dist, noise if has_noise else None, pert.mass_scale)
+
+
+def rollout(problem: Problem, gains: Any, plant_params, state0, disturbance, noise):
+    s = problem.scenario
+    return simulate(s.plant, problem.controller, gains, plant_params, s.model_params, state0,
+                    s.reference, disturbance, s.config, noise=noise)
+
+
+def rollout_batch(problem: Problem, gains: Any, batch: Batch):
+    """Trajectories of every rollout of the batch (leading axis B)."""
+    if batch.noise is None:
+        return jax.vmap(lambda pp, s0, d: rollout(problem, gains, pp, s0, d, None))(
+            batch.plant_params, batch.state0, batch.disturbance)
+    return jax.vmap(lambda pp, s0, d, w: rollout(problem, gains, pp, s0, d, w))(
+        batch.plant_params, batch.state0, batch.disturbance, batch.noise)
+
+
+def take(batch: Batch, idx) -> Batch:
+    """The sub-batch at indices ``idx`` (a slice or index array)."""
+    return jax.tree_util.tree_map(lambda a: a[idx], batch)
+
+
+# --------------------------------------------------------------------------
+# Named problems (the CLI's --robot / --controller).
+
+ROBOTS = ("ups_pu", "rrc")
+
+
+def _robot(robot: str):
+    if robot == "ups_pu":
+        from jaxrobot.robots import ups_pu
+
+        # Nominal disturbance of scenario U; errors in m and rad are comparable
+        # (the reference swings 0.04 m and 0.15 rad), leg forces ~ 25 N.
+        return ups_pu.scale_inertia, jnp.array([2.0, 0.1, 0.1]), 1.0, 25.0
+    if robot == "rrc":
+        from jaxrobot.robots import rrc
+
+        # Scenario R has no external disturbance; robustness batches add a small
+        # torque disturbance on the driving joints [N·m].
+        return rrc.scale_inertia, jnp.array([0.2, 0.2, 0.2]), 1.0, 1.0
+    raise ValueError(f"unknown robot {robot!r}; known: {list(ROBOTS)}")
+
+
+def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.01,
+                  scenario_kwargs: Optional[dict] = None, gains: Any = None) -> Problem:
+    """The problem of tuning ``controller`` (registry name) on ``robot``'s reference scenario.
+
+    ``sign_eps`` smooths ``sign`` for useful gradients (None: exact sign).
+    ``gains`` overrides the registry's default starting gains.
+    """
+    from jaxrobot.control import registry
+
+    scale_inertia, amp, e_scale, u_scale = _robot(robot)
+    if controller not in registry.CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; known: {sorted(registry.CONTROLLERS)}")
+    ctrl = registry.make(controller, sign_eps=sign_eps)
+    base = registry.default_gains(controller, robot) if gains is None else gains
+    ctrl.validate(base)
+    scenario = sc.get_scenario(robot, **(scenario_kwargs or {}))
+    return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), scale_inertia, amp, e_scale, u_scale)

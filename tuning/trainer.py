@@ -1,0 +1,238 @@
+"""Gradient descent on controller gains through the closed-loop simulation.
+
+One iteration: ``vmap`` the simulator over the training batch, per-rollout
+losses, batch risk, ``jax.value_and_grad`` w.r.t. the unconstrained gain
+parameters, then ``optax.chain(clip_by_global_norm, adam(schedule))`` wrapped in
+``optax.apply_if_finite`` so that a non-finite gradient is skipped (and
+counted), never applied.
+
+Checkpoints (``.npz``) are written atomically (temp file + ``os.replace``) every
+``checkpoint_every`` iterations and at the end. A resumed run restores
+parameters, optimiser state, loss history and counters, and — because every
+iteration is a deterministic function of that state and the fixed batch — ends
+exactly where the uninterrupted run ends. A checkpoint from another
+configuration, or an unreadable one, raises ``ValueError``; it never restarts
+silently.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import tempfile
+import time
+from typing import Any, Callable, NamedTuple, Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from tuning import objective, transforms
+from tuning.problem import Batch, Problem, rollout_batch
+
+Array = Any
+
+
+class TrainConfig(NamedTuple):
+    iterations: int = 40
+    learning_rate: float = 0.05
+    decay: float = 0.3  # final learning rate = decay × initial (cosine)
+    clip_norm: float = 1.0
+    risk: str = "mean"  # "mean" | "cvar"
+    alpha: float = 0.9  # CVaR level
+    normalise: bool = True
+    checkpoint_every: int = 5
+    max_consecutive_nonfinite: int = 5
+
+
+def check_train_config(cfg: TrainConfig) -> None:
+    if not (isinstance(cfg.iterations, int) and cfg.iterations >= 1):
+        raise ValueError(f"iterations must be an integer >= 1, got {cfg.iterations!r}")
+    for name in ("learning_rate", "clip_norm"):
+        if not getattr(cfg, name) > 0:
+            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)!r}")
+    if not 0 < cfg.decay <= 1:
+        raise ValueError(f"decay must be in (0, 1], got {cfg.decay!r}")
+    if cfg.risk not in ("mean", "cvar"):
+        raise ValueError(f"risk must be 'mean' or 'cvar', got {cfg.risk!r}")
+    if not (isinstance(cfg.checkpoint_every, int) and cfg.checkpoint_every >= 1):
+        raise ValueError(f"checkpoint_every must be an integer >= 1, got {cfg.checkpoint_every!r}")
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    schedule = optax.cosine_decay_schedule(cfg.learning_rate, cfg.iterations, alpha=cfg.decay)
+    opt = optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adam(schedule))
+    return optax.apply_if_finite(opt, cfg.max_consecutive_nonfinite)
+
+
+def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig) -> Callable:
+    """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable."""
+
+    def loss(theta, batch: Batch, norms):
+        gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
+        trajs = rollout_batch(problem, gains, batch)
+        terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale))(trajs)
+        losses = jax.vmap(lambda t: objective.combine(t, weights, norms))(terms)
+        return objective.risk(losses, cfg.risk, cfg.alpha), terms
+
+    return loss
+
+
+def term_norms(problem: Problem, weights, batch: Batch, theta) -> dict:
+    """Batch means of each loss term at the starting gains (finite rollouts only)."""
+    gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
+    trajs = jax.jit(lambda g, b: rollout_batch(problem, g, b))(gains, batch)
+    terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale))(trajs)
+    ok = ~trajs.diverged
+    if not bool(jnp.any(ok)):
+        raise ValueError("every rollout of the training batch diverges at the starting gains")
+    norms = {}
+    for k in objective.TERMS:
+        v = float(jnp.sum(jnp.where(ok, terms[k], 0.0)) / jnp.sum(ok))
+        norms[k] = v if v > 0 else 1.0
+    return norms
+
+
+class TrainState(NamedTuple):
+    theta: dict
+    opt_state: Any
+    step: int
+    history: list  # training risk per iteration
+    skipped: int  # non-finite gradients skipped so far
+
+
+# --------------------------------------------------------------------------
+# Checkpoints.
+
+
+def fingerprint(description: dict) -> str:
+    """Stable hash of a JSON-able run description (what a checkpoint must match)."""
+    return hashlib.sha256(json.dumps(description, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def save_checkpoint(path: str, state: TrainState, run_id: str, norms: dict) -> None:
+    leaves = jax.tree_util.tree_leaves((state.theta, state.opt_state))
+    payload = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
+    payload["meta"] = np.asarray(json.dumps(dict(
+        run_id=run_id, step=state.step, history=state.history, skipped=state.skipped,
+        n_leaves=len(leaves), norms=norms)))
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **payload)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)  # atomic: a reader sees the old or the new file, never half
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def load_checkpoint(path: str, template: TrainState, run_id: str) -> tuple[TrainState, dict]:
+    """Restore a :class:`TrainState` shaped like ``template``; ``ValueError`` if corrupt or foreign."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            leaves = [data[f"leaf_{i}"] for i in range(int(meta["n_leaves"]))]
+    except Exception as exc:  # zip/npz/json errors all mean the same thing to the user
+        raise ValueError(f"corrupt checkpoint {path!r}: {type(exc).__name__}: {exc}") from exc
+    if meta.get("run_id") != run_id:
+        raise ValueError(
+            f"checkpoint {path!r} belongs to a different run configuration "
+            f"(run id {meta.get('run_id')!r}, this run {run_id!r}); delete it or use another --out")
+    tmpl_leaves, treedef = jax.tree_util.tree_flatten((template.theta, template.opt_state))
+    if len(leaves) != len(tmpl_leaves):
+        raise ValueError(f"checkpoint {path!r} has {len(leaves)} arrays, expected {len(tmpl_leaves)}")
+    for i, (a, b) in enumerate(zip(leaves, tmpl_leaves)):
+        if a.shape != np.shape(b):
+            raise ValueError(f"checkpoint {path!r}: array {i} has shape {a.shape}, expected {np.shape(b)}")
+    theta, opt_state = jax.tree_util.tree_unflatten(
+        treedef, [jnp.asarray(a, dtype=jnp.asarray(b).dtype) for a, b in zip(leaves, tmpl_leaves)])
+    return TrainState(theta, opt_state, int(meta["step"]), list(meta["history"]), int(meta["skipped"])), meta["norms"]
+
+
+# --------------------------------------------------------------------------
+# The loop.
+
+
+def _progress(step: int, total: int, loss: float, skipped: int, t0: float, stream=None) -> None:
+    stream = stream or sys.stderr
+    width = 30
+    done = int(width * step / total)
+    rate = (time.perf_counter() - t0) / max(step, 1)
+    stream.write(f"\r[{'#' * done}{'.' * (width - done)}] {step}/{total} loss {loss:.4g} "
+                 f"skipped {skipped} ({rate:.2f} s/it)")
+    if step == total:
+        stream.write("\n")
+    stream.flush()
+
+
+def train(
+    problem: Problem,
+    tunable: Sequence[str],
+    train_batch: Batch,
+    weights: objective.LossWeights = objective.LossWeights(),
+    cfg: TrainConfig = TrainConfig(),
+    checkpoint_path: Optional[str] = None,
+    resume: bool = False,
+    run_description: Optional[dict] = None,
+    progress: bool = True,
+    stop_after: Optional[int] = None,
+) -> tuple[Any, TrainState, dict]:
+    """Tune ``tunable`` gains of ``problem`` on ``train_batch``.
+
+    Returns ``(tuned_gains, final TrainState, info)``. ``resume`` continues from
+    ``checkpoint_path`` (which must exist and match ``run_description``).
+    ``stop_after`` ends the loop early after that many iterations (used to test
+    interruption; the checkpoint is written as at any other stop).
+    """
+    check_train_config(cfg)
+    objective.check_weights(weights)
+    theta0 = transforms.init_params(problem.base_gains, tunable, problem.constraints)
+    opt = make_optimizer(cfg)
+    run_id = fingerprint(dict(run_description or {}, tunable=list(tunable), weights=weights._asdict(),
+                              cfg=cfg._asdict()))
+    state = TrainState(theta0, opt.init(theta0), 0, [], 0)
+
+    if resume:
+        if not checkpoint_path or not os.path.exists(checkpoint_path):
+            raise ValueError(f"--resume given but there is no checkpoint at {checkpoint_path!r}")
+        state, norms = load_checkpoint(checkpoint_path, state, run_id)
+    else:
+        norms = term_norms(problem, weights, train_batch, theta0) if cfg.normalise else {k: 1.0 for k in objective.TERMS}
+
+    loss = make_loss(problem, weights, cfg)
+
+    @jax.jit
+    def update(theta, opt_state, batch):
+        (value, _), grads = jax.value_and_grad(loss, has_aux=True)(theta, batch, norms)
+        updates, opt_state = opt.update(grads, opt_state, theta)
+        finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)]))
+        return optax.apply_updates(theta, updates), opt_state, value, finite
+
+    t0 = time.perf_counter()
+    compile_s = None
+    theta, opt_state, step, history, skipped = state
+    history = list(history)
+    last = cfg.iterations if stop_after is None else min(cfg.iterations, step + stop_after)
+    while step < last:
+        ts = time.perf_counter()
+        theta, opt_state, value, finite = update(theta, opt_state, train_batch)
+        value = float(value)
+        if compile_s is None:
+            compile_s = time.perf_counter() - ts
+        step += 1
+        skipped += int(not bool(finite))
+        history.append(value)
+        if progress:
+            _progress(step, cfg.iterations, value, skipped, t0)
+        if checkpoint_path and (step % cfg.checkpoint_every == 0 or step == last):
+            save_checkpoint(checkpoint_path, TrainState(theta, opt_state, step, history, skipped), run_id, norms)
+    state = TrainState(theta, opt_state, step, history, skipped)
+    gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
+    info = dict(norms=norms, run_id=run_id, wall_time_s=time.perf_counter() - t0,
+                first_iteration_s=compile_s, skipped=skipped)
+    return gains, state, info
