@@ -5,33 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrobot.robots import linear
-from jaxrobot.scenarios import Scenario
-from jaxrobot.sim import SimConfig
-from pdutil import PD, PDGains, zero_reference
+from pdutil import PDGains, linear_batch, linear_problem
 from tuning import objective, trainer, transforms
 from tuning.cli import parse_weights
-from tuning.problem import Batch, Problem
 
 DT = 0.01
-X0 = jnp.array([[1.0, 0.0], [0.0, 1.0], [-0.6, 0.8], [0.4, -1.0]])
-
-
-def _problem(horizon=8.0, base=PDGains(jnp.array([3.0]), jnp.array([1.0]))):
-    params = linear.default_params(n=1)
-    sc = Scenario(linear.plant, params, params, X0[0], zero_reference(1), None,
-                  SimConfig(dt=DT, horizon=horizon))
-    return Problem(sc, PD, base, {"kp": "positive", "kd": "positive"}, linear.scale_inertia, jnp.zeros(1))
-
-
-def _batch(x0=X0):
-    params = linear.default_params(n=1)
-    B = x0.shape[0]
-    pp = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), params)
-    from jaxrobot.scenarios import harmonic_disturbance
-
-    dist = harmonic_disturbance(jnp.zeros((B, 1, 1)), jnp.ones((B, 1, 1)), jnp.zeros((B, 1, 1)))
-    return Batch(pp, x0, dist, None, jnp.ones(B))
+_problem, _batch = linear_problem, linear_batch
 
 
 def _dlqr(r):
