@@ -90,9 +90,7 @@ def validate(gains) -> None:
     check_positive(gains, VECTOR_GAINS, shape=shape)
     check_positive(gains, SCALAR_GAINS, shape=())
     if isinstance(gains, HCLSMCObserverGains):
-        obs_lib.validate(observer_gains(gains))
-        if np.shape(gains.L) != shape:
-            raise ValueError(f"gain 'L' must have shape {shape} like 'lam1', got {np.shape(gains.L)}")
+        obs_lib.validate(observer_gains(gains), shape=shape)
 
 
 def _check_length(gains, n: int) -> None:

@@ -61,11 +61,15 @@ VECTOR_GAINS = ("L", "k1o", "alpha_o", "k2o", "beta_o")
 SCALAR_GAINS = ("p_o",)
 
 
-def validate(gains: ObserverGains) -> None:
-    """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
-    shape = np.shape(gains.L)
-    if len(shape) != 1:
-        raise ValueError(f"gain 'L' must be a vector (n,), got shape {shape}")
+def validate(gains: ObserverGains, shape: tuple | None = None) -> None:
+    """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain.
+
+    ``shape``: the required (n,) of the vector gains; default: that of ``L``.
+    """
+    if shape is None:
+        shape = np.shape(gains.L)
+        if len(shape) != 1:
+            raise ValueError(f"gain 'L' must be a vector (n,), got shape {shape}")
     check_positive(gains, VECTOR_GAINS, shape=shape)
     check_positive(gains, SCALAR_GAINS, shape=())
 

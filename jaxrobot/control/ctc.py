@@ -1,0 +1,56 @@
+"""Computed-torque control (CTC), MODELS.md §3 baseline.
+
+    e = y − y_d,   F = M(y) (ÿ_d − K_d ė − K_p e) + h(y, ẏ),   u = B⁻¹ F
+
+With the exact model the error obeys ``ë + K_d ė + K_p e = 0`` (per
+coordinate), so ``K_p = ω²``, ``K_d = 2ζω`` place the poles; a constant
+residual ``δ = M⁻¹ d`` leaves the steady error ``δ / K_p`` (no integral
+action, as in the seed's baseline). ``"s"`` in ``info`` is ``ė + K_d/2 · e``
+(a PD "surface" with the critically damped slope, for the phase-plane
+metrics); ``"d_hat"`` is zero. No ``sign`` appears; ``sign_eps`` is unused.
+Default gains: see ``registry.py``.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrobot.control.base import Controller, check_positive
+
+Array = Any
+
+
+class CTCGains(NamedTuple):
+    kp: Array  # (n,) [1/s²]
+    kd: Array  # (n,) [1/s]
+
+
+def validate(gains: CTCGains) -> None:
+    """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
+    shape = np.shape(gains.kp)
+    if len(shape) != 1:
+        raise ValueError(f"gain 'kp' must be a vector (n,), got shape {shape}")
+    check_positive(gains, shape=shape)
+
+
+def ctc(sign_eps: float | None = None) -> Controller:
+    del sign_eps
+
+    def init(gains, obs, model_fn):
+        del model_fn
+        if np.shape(gains.kp) != obs.y.shape:
+            raise ValueError(f"gain 'kp' has shape {np.shape(gains.kp)}, the plant has n={obs.y.shape[0]} coordinates")
+        return ()
+
+    def step(gains, state, obs, model_fn, dt):
+        del dt
+        model = model_fn(obs.y, obs.yd)
+        ref = obs.ref
+        e, ed = obs.y - ref.y, obs.yd - ref.yd
+        F = model.M @ (ref.ydd - gains.kd * ed - gains.kp * e) + model.h
+        u = jnp.linalg.solve(model.B, F)
+        return u, state, {"s": ed + 0.5 * gains.kd * e, "F": F, "d_hat": jnp.zeros_like(e)}
+
+    return Controller(init=init, step=step, validate=validate)

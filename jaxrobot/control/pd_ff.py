@@ -1,0 +1,58 @@
+"""PD + model feedforward evaluated on the reference, MODELS.md §3 baseline.
+
+    e = y − y_d,   F = M(y_d) ÿ_d + h(y_d, ẏ_d) − K_p e − K_d ė,   u = B(y)⁻¹ F
+
+The feedforward needs no measurement (it can be precomputed along the
+reference); the feedback is a plain PD in generalized-force units, so the
+gains carry the inertia: ``K_p = m ω²``, ``K_d = 2 m ω`` for a coordinate of
+effective inertia ``m`` gives the error poles ``−ω`` near the reference. The
+input matrix is taken at the measured pose (it maps the generalized force to
+the actuators that really exist there). ``"s"`` in ``info`` is
+``ė + (2 K_p / K_d) e``, which is ``ė + ω e`` for the gains above;
+``"d_hat"`` is zero. ``sign_eps`` is unused. Default gains: see ``registry.py``.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrobot.control.base import Controller, check_positive
+
+Array = Any
+
+
+class PDFFGains(NamedTuple):
+    kp: Array  # (n,) [N/m or N·m/rad]
+    kd: Array  # (n,) [N·s/m or N·m·s/rad]
+
+
+def validate(gains: PDFFGains) -> None:
+    """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
+    shape = np.shape(gains.kp)
+    if len(shape) != 1:
+        raise ValueError(f"gain 'kp' must be a vector (n,), got shape {shape}")
+    check_positive(gains, shape=shape)
+
+
+def pd_ff(sign_eps: float | None = None) -> Controller:
+    del sign_eps
+
+    def init(gains, obs, model_fn):
+        del model_fn
+        if np.shape(gains.kp) != obs.y.shape:
+            raise ValueError(f"gain 'kp' has shape {np.shape(gains.kp)}, the plant has n={obs.y.shape[0]} coordinates")
+        return ()
+
+    def step(gains, state, obs, model_fn, dt):
+        del dt
+        ref = obs.ref
+        model_ref = model_fn(ref.y, ref.yd)
+        B = model_fn(obs.y, obs.yd).B
+        e, ed = obs.y - ref.y, obs.yd - ref.yd
+        F = model_ref.M @ ref.ydd + model_ref.h - gains.kp * e - gains.kd * ed
+        u = jnp.linalg.solve(B, F)
+        return u, state, {"s": ed + 2.0 * gains.kp / gains.kd * e, "F": F, "d_hat": jnp.zeros_like(e)}
+
+    return Controller(init=init, step=step, validate=validate)

@@ -1,0 +1,67 @@
+"""Super-twisting sliding-mode control (STSMC), MODELS.md §3 baseline.
+
+    e = y − y_d,   s = ė + λ e
+    F = M (ÿ_d − λ ė + v_st) + h,   u = B⁻¹ F
+    v_st = −k_a |s|^(1/2) sign(s) + w,   ẇ = −k_b sign(s)
+
+With the exact model ``ṡ = v_st + δ``, ``δ = M⁻¹ d``: the classical
+second-order sliding mode (Levant 1993). A sufficient tuning for
+``|δ̇| ≤ C`` is ``k_b = 1.1 C``, ``k_a = 1.5 √C`` (Levant 1998); then
+``s = ṡ = 0`` in finite time and, on the surface, ``e`` decays like ``e^{−λt}``.
+
+``w`` is integrated by forward Euler at the control period
+(``w_{k+1} = w_k − dt k_b sign(s_k)``), starting at 0. ``sign`` is exact for
+``sign_eps=None`` (chattering of order ``k_b dt`` in ``w``, the
+sampled-data accuracy ``s = O(dt²)``), or ``tanh(s/ε)`` for tuning by gradient;
+``|s|^(1/2)`` uses the gradient-safe power. Default gains: see ``registry.py``.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrobot.control.base import Controller, abs_pow, check_positive, sign
+
+Array = Any
+
+
+class STSMCGains(NamedTuple):
+    lam: Array  # (n,) surface slope [1/s]
+    k_a: Array  # (n,) proportional super-twisting gain [(m/s)^(1/2)/s]
+    k_b: Array  # (n,) integral super-twisting gain [m/s³]
+
+
+class STSMCState(NamedTuple):
+    w: Array  # (n,) integral term of the super-twisting algorithm
+
+
+def validate(gains: STSMCGains) -> None:
+    """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
+    shape = np.shape(gains.lam)
+    if len(shape) != 1:
+        raise ValueError(f"gain 'lam' must be a vector (n,), got shape {shape}")
+    check_positive(gains, shape=shape)
+
+
+def stsmc(sign_eps: float | None = None) -> Controller:
+    def init(gains, obs, model_fn):
+        del model_fn
+        if np.shape(gains.lam) != obs.y.shape:
+            raise ValueError(f"gain 'lam' has shape {np.shape(gains.lam)}, the plant has n={obs.y.shape[0]} coordinates")
+        return STSMCState(w=jnp.zeros_like(obs.y))
+
+    def step(gains, state: STSMCState, obs, model_fn, dt):
+        model = model_fn(obs.y, obs.yd)
+        ref = obs.ref
+        e, ed = obs.y - ref.y, obs.yd - ref.yd
+        s = ed + gains.lam * e
+        sg = sign(s, sign_eps)
+        v = -gains.k_a * abs_pow(s, 0.5) * sg + state.w
+        F = model.M @ (ref.ydd - gains.lam * ed + v) + model.h
+        u = jnp.linalg.solve(model.B, F)
+        new_state = STSMCState(w=state.w - dt * gains.k_b * sg)
+        return u, new_state, {"s": s, "F": F, "d_hat": jnp.zeros_like(e)}
+
+    return Controller(init=init, step=step, validate=validate)
