@@ -1,0 +1,452 @@
+"""``python -m experiments.monte_carlo``: Monte-Carlo robustness of every controller of a robot.
+
+    python -m experiments.monte_carlo --robot ups_pu --samples 4096
+    python -m experiments.monte_carlo --robot rrc --samples 4096
+    python -m experiments.monte_carlo --robot ups_pu --tuned results/tuning/ups_pu-hclsmc_observer/tuned_gains.json
+    python -m experiments.monte_carlo ... --resume        # skip the chunks an interrupted run saved
+
+Each sample perturbs the robot's reference scenario (MODELS.md §4): disturbance
+amplitudes (× U(a0, a1) of the nominal), frequencies and phases, the true
+plant's masses and inertias (× U(1 ± mismatch), default ±20 %), the initial
+controlled coordinates (± initial error) and additive Gaussian measurement
+noise on (y, ẏ), all drawn from ``PRNGKey(--seed)``; sample i depends only on
+(key, i). Every controller sees the same samples. Metrics are computed inside
+the jitted chunk function (:mod:`jaxrobot.montecarlo`), chunks of ``--chunk``
+samples are sharded over all JAX devices.
+
+Writes ``results/monte_carlo/<robot>/``:
+  metrics.json                 per controller: mean/p50/p95/p99/max of the stable-stage
+                               error, chattering, peak force, ...; counts and fractions of
+                               diverged and saturated samples; the config and key; all
+                               timings under the top-level ``timing`` object
+  cdf_stable_error.png         empirical CDF of the stable-stage error per controller
+  error_bands.png              p5–p95 band and median of |e_i|(t) per controller
+  scatter_error_vs_mismatch.png stable-stage error vs true-inertia mismatch
+  chunks/<label>/chunk_*.npz   per-chunk per-sample results, written atomically (for --resume)
+
+Definitions. Stable-stage error: ``max_i max_{t ≥ T/2} |e_i(t)|`` (m for the
+3UPS/PU position, rad for its angles and for the 3-RRC joints: mixed units,
+as in seed 000's table). Chattering: total variation of u per second over the
+stable stage, averaged over the inputs. Peak force: ``max_{t,i} |u_i|``.
+Saturated: the peak force exceeded ``--u-limit`` (the actuator limit; the
+simulation does not clip). Diverged: the simulator's flag (non-finite or
+``|state| > 1e6``); diverged samples (and any with a non-finite metric) are
+counted and excluded from the statistics.
+
+Several devices. The sample axis is sharded over ``jax.devices()``: e.g.
+``XLA_FLAGS=--xla_force_host_platform_device_count=4`` for 4 CPU devices, or a
+GPU/TPU host as is; the chunk size is rounded up to a multiple of the device
+count. Several processes (one per host, or several on one host)::
+
+    python -m experiments.monte_carlo --robot ups_pu --num-processes 2 --process-id 0 \\
+        --coordinator localhost:12355 &
+    python -m experiments.monte_carlo --robot ups_pu --num-processes 2 --process-id 1 \\
+        --coordinator localhost:12355
+
+calls ``jax.distributed.initialize`` (CPU collectives: gloo) and shards over the
+devices of all processes; process 0 writes the results.
+
+Default horizon and cost: see :data:`ROBOT_DEFAULTS` and the README's
+measured figures; ``--horizon`` shortens the run.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+# Per robot: nominal sampler settings and the actuator limit used for "saturated".
+# Horizons are the scenarios' own (4 s and 5 s).
+ROBOT_DEFAULTS = {
+    "ups_pu": dict(initial_error=0.01, noise_y=1e-4, noise_yd=1e-3, u_limit=500.0),
+    "rrc": dict(initial_error=0.005, noise_y=1e-4, noise_yd=1e-3, u_limit=20.0),
+}
+UNITS = {"ups_pu": ("m", "rad", "rad"), "rrc": ("rad", "rad", "rad")}
+FORCE_UNIT = {"ups_pu": "N", "rrc": "N·m"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m experiments.monte_carlo", description=__doc__.split("\n")[0])
+    p.add_argument("--robot", default="ups_pu", choices=sorted(ROBOT_DEFAULTS))
+    p.add_argument("--samples", type=int, default=4096)
+    p.add_argument("--chunk", type=int, default=256, help="samples per jitted chunk (rounded up to a multiple "
+                   "of the device count); bounds memory at about chunk × steps × state size")
+    p.add_argument("--controllers", default="", help="comma-separated registry names "
+                   "(default: every controller with default gains for the robot)")
+    p.add_argument("--tuned", nargs="*", default=[], help="tuned_gains.json file(s) written by python -m tuning")
+    p.add_argument("--seed", type=int, default=0, help="PRNGKey of the samples")
+    p.add_argument("--horizon", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--dt", type=float, default=None, help="control period [s] (default: the scenario's)")
+    p.add_argument("--sign-eps", type=float, default=0.0, help="tanh(s/eps) smoothing of sign; 0 = exact sign")
+    p.add_argument("--mismatch", type=float, default=0.2, help="true masses/inertias × U(1 ± m)")
+    p.add_argument("--amplitude", default="0,2", help="disturbance amplitude × U(lo, hi) of the nominal")
+    p.add_argument("--omega", default=f"{0.5 * math.pi},{4 * math.pi}", help="disturbance ω range [rad/s]")
+    p.add_argument("--initial-error", type=float, default=None, help="± initial error of y (robot default)")
+    p.add_argument("--noise-y", type=float, default=None, help="measurement noise std on y (robot default)")
+    p.add_argument("--noise-yd", type=float, default=None, help="measurement noise std on ẏ (robot default)")
+    p.add_argument("--u-limit", type=float, default=None, help="actuator limit |u| for 'saturated' (robot default)")
+    p.add_argument("--n-time", type=int, default=100, help="time windows of the |e|(t) envelope (band figure)")
+    p.add_argument("--resume", action="store_true", help="skip chunks already saved under OUT/chunks")
+    p.add_argument("--out", default=None, help="output folder (default results/monte_carlo/<robot>)")
+    p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
+    p.add_argument("--coordinator", default=None, help="host:port of process 0 (multi-process runs)")
+    p.add_argument("--num-processes", type=int, default=1)
+    p.add_argument("--process-id", type=int, default=0)
+    return p
+
+
+def _pair(text: str, what: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{what} must be 'lo,hi', got {text!r}") from None
+    if not lo <= hi:
+        raise ValueError(f"{what}: lo must be <= hi, got {text!r}")
+    return lo, hi
+
+
+# --------------------------------------------------------------------------
+# Chunk files.
+
+
+def _chunk_path(folder: str, c: int) -> str:
+    return os.path.join(folder, f"chunk_{c:05d}.npz")
+
+
+def save_chunk(folder: str, result, run_hash: str) -> None:
+    """Write one chunk's per-sample metrics atomically (temporary file + rename)."""
+    os.makedirs(folder, exist_ok=True)
+    path = _chunk_path(folder, result.index)
+    tmp = path + ".tmp"
+    meta = json.dumps(dict(run_hash=run_hash, chunk=result.index, start=result.start, stop=result.stop))
+    arrays = {k: np.asarray(v) for k, v in result.metrics._asdict().items()}
+    with open(tmp, "wb") as f:
+        np.savez(f, _meta=np.array(meta), **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_chunk(folder: str, c: int, start: int, stop: int, run_hash: str):
+    """Read chunk ``c``; ``ValueError`` if it is corrupt or from another run configuration."""
+    from jaxrobot import montecarlo as mc
+
+    path = _chunk_path(folder, c)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["_meta"]))
+            arrays = {name: z[name] for name in mc.SampleMetrics._fields}
+    except Exception as exc:  # zip/format/missing-field errors all mean the same thing here
+        raise ValueError(f"chunk file {path} is corrupt or incomplete ({type(exc).__name__}: {exc}); "
+                         f"delete it and rerun with --resume to recompute it") from exc
+    if meta.get("run_hash") != run_hash:
+        raise ValueError(f"chunk file {path} was written by a different run configuration "
+                         f"(samples, chunk size/device count, gains, sampler, horizon, ...); rerun without "
+                         f"--resume, or with the options of the interrupted run")
+    if (meta.get("chunk"), meta.get("start"), meta.get("stop")) != (c, start, stop):
+        raise ValueError(f"chunk file {path} holds chunk {meta.get('chunk')} samples "
+                         f"{meta.get('start')}..{meta.get('stop')}, expected chunk {c} samples {start}..{stop}")
+    for name, a in arrays.items():
+        if a.shape[:1] != (stop - start,):
+            raise ValueError(f"chunk file {path} is corrupt: field {name!r} has {a.shape[:1]} rows, "
+                             f"expected {stop - start}")
+    if not np.array_equal(arrays["index"], np.arange(start, stop)):
+        raise ValueError(f"chunk file {path} is corrupt: its sample indices are not {start}..{stop - 1}")
+    return mc.SampleMetrics(**arrays)
+
+
+def run_controller(label: str, problem, cfg, gains, samples, chunk_size: int, mesh, folder: str,
+                   run_hash: str, resume: bool, log: Callable[[str], None] = print,
+                   write: bool = True, compiled=None):
+    """Evaluate one controller over all samples, chunk by chunk, saving each chunk as it
+    finishes; with ``resume`` the chunks already in ``folder`` are loaded and skipped.
+
+    ``compiled``: a :func:`jaxrobot.montecarlo.compile_chunk_fn` result to reuse.
+    Returns (SampleMetrics over all samples, timing/progress info dict).
+    """
+    from jaxrobot import montecarlo as mc
+
+    n = int(np.shape(samples.index)[0])
+    chunk, n_chunks = mc.plan_chunks(n, chunk_size, 1 if mesh is None else mesh.size)
+    bounds = [(c * chunk, min((c + 1) * chunk, n)) for c in range(n_chunks)]
+    parts: dict[int, Any] = {}
+    if resume:
+        for c, (a, b) in enumerate(bounds):
+            if os.path.exists(_chunk_path(folder, c)):
+                parts[c] = load_chunk(folder, c, a, b, run_hash)
+        if parts:
+            log(f"[{label}] resuming: {len(parts)}/{n_chunks} chunks already done")
+    elif write and os.path.isdir(folder):
+        for name in os.listdir(folder):
+            if name.startswith("chunk_") and name.endswith((".npz", ".tmp")):
+                os.remove(os.path.join(folder, name))
+    info = dict(chunk=chunk, n_chunks=n_chunks, chunks_resumed=len(parts), chunks_computed=0,
+                compile_s=None, run_s=0.0, chunk_s=[])
+    todo = [c for c in range(n_chunks) if c not in parts]
+    if todo:
+        if compiled is None or compiled.chunk != chunk:
+            compiled = mc.compile_chunk_fn(problem, cfg, gains, samples, chunk, mesh)
+        info["compile_s"] = compiled.compile_s
+        log(f"[{label}] compiled chunk function ({chunk} samples) in {compiled.compile_s:.1f} s")
+        done_samples, n_div = sum(b - a for c, (a, b) in enumerate(bounds) if c in parts), 0
+        for r in mc.iter_chunks(problem, cfg, gains, samples, chunk, mesh, skip=set(parts), compiled=compiled):
+            if write:
+                save_chunk(folder, r, run_hash)
+            parts[r.index] = r.metrics
+            info["chunks_computed"] += 1
+            info["run_s"] += r.seconds
+            info["chunk_s"].append(r.seconds)
+            done_samples += r.stop - r.start
+            n_div += int(np.sum(r.metrics.diverged))
+            log(f"[{label}] chunk {r.index + 1}/{n_chunks} (samples {r.start}..{r.stop - 1}): {r.seconds:.2f} s, "
+                f"{(r.stop - r.start) / r.seconds:.0f} samples/s; {done_samples}/{n} done, "
+                f"{n_div} diverged in this session's chunks")
+    computed = sum(b - a for c, (a, b) in enumerate(bounds) if c in todo)
+    info["samples_per_s"] = computed / info["run_s"] if info["run_s"] > 0 else None
+    return mc.concat([parts[c] for c in range(n_chunks)]), info
+
+
+def run_hash_of(description: dict) -> str:
+    return hashlib.sha256(json.dumps(description, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------
+# Figures.
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_cdf(results: dict, path: str, robot: str) -> None:
+    from jaxrobot import montecarlo as mc
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for label, m in results.items():
+        ok = np.asarray(mc.valid_mask(m))
+        x = np.sort(np.asarray(m.stable_error_max)[ok])
+        if x.size:
+            ax.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=f"{label} ({x.size} samples)")
+    ax.set_xscale("log")
+    ax.set_xlabel(f"stable-stage error max_i max_(t≥T/2) |e_i| [{' | '.join(sorted(set(UNITS[robot])))}]")
+    ax.set_ylabel("fraction of non-diverged samples")
+    ax.set_title(f"{robot}: CDF of the stable-stage error")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_bands(results: dict, t_env: np.ndarray, path: str, robot: str) -> None:
+    from jaxrobot import montecarlo as mc
+
+    plt = _plt()
+    units = UNITS[robot]
+    n = len(units)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 2.3 * n), sharex=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, (label, m) in enumerate(results.items()):
+        if not np.any(mc.valid_mask(m)):
+            continue
+        b = mc.error_bands(m) + 1e-12  # (3, T, n): p5, p50, p95
+        for i, ax in enumerate(axes):
+            c = colors[j % len(colors)]
+            ax.fill_between(t_env, b[0, :, i], b[2, :, i], color=c, alpha=0.2, lw=0)
+            ax.semilogy(t_env, b[1, :, i], color=c, label=label)
+    for i, ax in enumerate(axes):
+        ax.set_ylabel(f"|e{i + 1}| [{units[i]}]")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_title(f"{robot}: median and p5–p95 of max |e_i| over {t_env[1] - t_env[0]:.3g} s windows")
+    axes[0].legend(fontsize=7, loc="upper right", ncol=2)
+    axes[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_scatter(results: dict, path: str, robot: str) -> None:
+    from jaxrobot import montecarlo as mc
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for label, m in results.items():
+        ok = np.asarray(mc.valid_mask(m))
+        ax.scatter(100 * (np.asarray(m.mass_scale)[ok] - 1), np.asarray(m.stable_error_max)[ok], s=3,
+                   alpha=0.4, label=label)
+        bad = ~ok
+        if bad.any():
+            ax.scatter(100 * (np.asarray(m.mass_scale)[bad] - 1), np.full(bad.sum(), ax.get_ylim()[1]),
+                       marker="x", s=12, color="k")
+    ax.set_yscale("log")
+    ax.set_xlabel("true masses and inertias − nominal [%]")
+    ax.set_ylabel(f"stable-stage error [{' | '.join(sorted(set(UNITS[robot])))}]")
+    ax.set_title(f"{robot}: stable-stage error vs inertia mismatch (× = diverged)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, markerscale=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------
+
+
+def _robot_controllers(robot: str) -> list[str]:
+    from jaxrobot.control import registry
+
+    names = [name for name, e in registry.CONTROLLERS.items() if robot in e.defaults]
+    if not names:
+        raise ValueError(f"no controller in the registry has default gains for robot {robot!r}")
+    return names
+
+
+def _entries(args) -> list[dict]:
+    """(label, controller, gains source) of every controller to evaluate."""
+    from tuning.problem import named_problem
+    from tuning.transforms import gains_from_json
+
+    names = [s for s in args.controllers.split(",") if s] or _robot_controllers(args.robot)
+    entries = [dict(label=name, controller=name, source="default gains", data=None) for name in names]
+    for path in args.tuned:
+        with open(path) as f:
+            data = json.load(f)
+        for k in ("robot", "controller", "gains"):
+            if k not in data:
+                raise ValueError(f"tuned gains file {path} lacks {k!r}")
+        if data["robot"] != args.robot:
+            raise ValueError(f"tuned gains file {path} is for robot {data['robot']!r}, not {args.robot!r}")
+        label = f"{data['controller']} (tuned)"
+        while any(e["label"] == label for e in entries):
+            label += "'"
+        entries.append(dict(label=label, controller=data["controller"], source=os.path.abspath(path), data=data))
+    sign_eps = None if args.sign_eps == 0 else args.sign_eps
+    sc_kwargs = {k: v for k, v in (("horizon", args.horizon), ("dt", args.dt)) if v is not None}
+    for e in entries:
+        prob = named_problem(args.robot, e["controller"], sign_eps=sign_eps, scenario_kwargs=sc_kwargs)
+        gains = prob.base_gains if e["data"] is None else gains_from_json(prob.base_gains, e["data"]["gains"])
+        prob.controller.validate(gains)
+        e.update(problem=prob, gains=gains)
+    return entries
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    import jax
+
+    if args.num_processes > 1:
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(coordinator_address=args.coordinator or "localhost:12355",
+                                   num_processes=args.num_processes, process_id=args.process_id)
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    from jaxrobot import montecarlo as mc
+    from jaxrobot import scenarios as sc
+
+    t_start = time.perf_counter()
+    main_process = jax.process_index() == 0
+    log = print if main_process else (lambda msg: None)
+    if args.samples < 1 or args.chunk < 1 or args.n_time < 1:
+        raise ValueError("--samples, --chunk and --n-time must be >= 1")
+    if not 0 <= args.mismatch < 1:
+        raise ValueError(f"--mismatch must be in [0, 1), got {args.mismatch}")
+    d = ROBOT_DEFAULTS[args.robot]
+    pick = lambda v, k: d[k] if v is None else v
+    initial_error, noise_y, noise_yd = pick(args.initial_error, "initial_error"), pick(args.noise_y, "noise_y"), \
+        pick(args.noise_yd, "noise_yd")
+    u_limit = pick(args.u_limit, "u_limit")
+    sampler = sc.SamplerConfig(amplitude_scale=_pair(args.amplitude, "--amplitude"),
+                               omega_range=_pair(args.omega, "--omega"), mismatch=args.mismatch,
+                               initial_error=initial_error, noise_std=((noise_y,) * 3, (noise_yd,) * 3))
+    cfg = mc.MCConfig(sampler=sampler, u_limit=u_limit, n_time=args.n_time)
+    out = args.out or os.path.join("results", "monte_carlo", args.robot)
+    entries = _entries(args)
+    mesh = mc.make_mesh()
+    n_dev = mesh.size
+    chunk, n_chunks = mc.plan_chunks(args.samples, args.chunk, n_dev)
+    scenario = entries[0]["problem"].scenario
+    key = jax.random.PRNGKey(args.seed)
+    sign = "exact sign" if args.sign_eps == 0 else f"tanh(s/{args.sign_eps})"
+    config = dict(
+        robot=args.robot, samples=args.samples, chunk=chunk, n_chunks=n_chunks, seed=args.seed,
+        key=np.asarray(jax.random.key_data(key)).tolist(), key_impl="threefry2x32 PRNGKey(seed); sample i uses "
+        "fold_in(key, i)", horizon=scenario.config.horizon, dt=scenario.config.dt,
+        substeps=scenario.config.substeps, sign=sign, sign_eps=None if args.sign_eps == 0 else args.sign_eps,
+        sampler=dict(amplitude_scale=sampler.amplitude_scale, omega_range=sampler.omega_range,
+                     mismatch=sampler.mismatch, initial_error=initial_error, noise_std_y=noise_y,
+                     noise_std_yd=noise_yd, harmonics=sampler.harmonics,
+                     nominal_amplitude=np.asarray(entries[0]["problem"].nominal_amplitude).tolist()),
+        u_limit=u_limit, u_limit_unit=FORCE_UNIT[args.robot], n_time=args.n_time,
+        stable_stage="t >= T/2", precision="float32" if args.float32 else "float64",
+        devices=n_dev, platform=jax.devices()[0].platform, processes=jax.process_count(),
+        command=" ".join(["python -m experiments.monte_carlo"] + (sys.argv[1:] if argv is None else list(argv))),
+    )
+    log(f"Monte Carlo on {args.robot}: {args.samples} samples × {len(entries)} controllers, chunk {chunk} "
+        f"over {n_dev} {config['platform']} device(s) in {jax.process_count()} process(es), "
+        f"horizon {config['horizon']} s, dt {config['dt']} s, {sign}, {config['precision']}")
+    t0 = time.perf_counter()
+    samples = mc.draw_samples(key, args.samples, entries[0]["problem"].nominal_amplitude, sampler)
+    draw_s = time.perf_counter() - t0
+
+    results, summaries, timing = {}, {}, dict(draw_samples_s=draw_s, per_controller={})
+    for e in entries:
+        desc = dict(config, controller=e["controller"], gains={k: np.asarray(v).tolist()
+                                                               for k, v in e["gains"]._asdict().items()})
+        desc.pop("command")
+        desc.pop("processes")
+        folder = os.path.join(out, "chunks", e["label"].replace(" ", "_").replace("(", "").replace(")", ""))
+        m, info = run_controller(e["label"], e["problem"], cfg, e["gains"], samples, args.chunk, mesh, folder,
+                                 run_hash_of(desc), args.resume, log=log, write=main_process)
+        results[e["label"]] = m
+        s = mc.summarize(m)
+        summaries[e["label"]] = dict(controller=e["controller"], gains_source=e["source"],
+                                     gains=desc["gains"], **s)
+        timing["per_controller"][e["label"]] = info
+        log(f"[{e['label']}] stable error p50 {s['stable_error_max']['p50']}, p95 {s['stable_error_max']['p95']}; "
+            f"diverged {s['n_diverged']}, saturated {s['n_saturated']} of {s['n_samples']}")
+
+    if main_process:
+        os.makedirs(out, exist_ok=True)
+        t_env = mc.envelope_times(np.arange(scenario.config.n_steps) * scenario.config.dt, args.n_time)
+        figures = dict(cdf="cdf_stable_error.png", bands="error_bands.png", scatter="scatter_error_vs_mismatch.png")
+        plot_cdf(results, os.path.join(out, figures["cdf"]), args.robot)
+        plot_bands(results, t_env, os.path.join(out, figures["bands"]), args.robot)
+        plot_scatter(results, os.path.join(out, figures["scatter"]), args.robot)
+        timing["total_wall_s"] = time.perf_counter() - t_start
+        data = dict(
+            robot=args.robot, config=config,
+            definitions=dict(
+                stable_error_max="max over coordinates and over t >= T/2 of |e_i| (mixed units: "
+                                 + " | ".join(UNITS[args.robot]) + ")",
+                stable_error="per coordinate max over t >= T/2 of |e_i|",
+                chattering="total variation of u per second over t >= T/2, mean over inputs ["
+                           + FORCE_UNIT[args.robot] + "/s]",
+                hf_fraction=f"fraction of the energy of du/dt above {cfg.hf_cutoff} Hz over t >= T/2",
+                peak_force=f"max over t and inputs of |u_i| [{FORCE_UNIT[args.robot]}]",
+                rms_force=f"RMS of u over t and inputs [{FORCE_UNIT[args.robot]}]",
+                saturated=f"peak_force > u_limit = {u_limit} {FORCE_UNIT[args.robot]} (u is not clipped)",
+                diverged="simulator flag: state non-finite or |state| > 1e6; counted, excluded from statistics",
+            ),
+            controllers=summaries, figures=figures, timing=timing)
+        from tuning.report import write_json
+
+        write_json(os.path.join(out, "metrics.json"), data)
+        log(f"wrote {out}/metrics.json and {', '.join(figures.values())} in {timing['total_wall_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,294 @@
+"""Monte-Carlo evaluation (jaxrobot.montecarlo, experiments.monte_carlo) on the linear plant:
+sharded (4 forced host devices) == single device, chunked == unchunked,
+reproducibility by key, divergence isolation, in-jit metrics against numpy on
+the full trajectory, statistics against numpy, chunk files and resume."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrobot import montecarlo as mc
+from jaxrobot import scenarios as sc
+from jaxrobot.robots import linear
+from jaxrobot.sim import SimConfig, simulate
+from pdutil import PD, PDGains
+from tuning.problem import Problem
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+N = 10  # samples; chunk 3 -> 4 chunks (last one padded), on 4 devices chunk 4 -> 3 chunks
+DT, HORIZON = 0.01, 1.0
+
+# The problem is rebuilt identically by the 4-device subprocess (same source text).
+PROBLEM_SRC = """
+import jax.numpy as jnp, numpy as np
+from jaxrobot import montecarlo as mc, scenarios as sc
+from jaxrobot.robots import linear
+from jaxrobot.sim import SimConfig
+from pdutil import PD, PDGains
+from tuning.problem import Problem
+
+def make_problem(scale_inertia=linear.scale_inertia):
+    p = linear.default_params(n=2, damping=0.5)
+    ref = sc.sinusoid_reference([0.0, 0.0], [0.1, 0.2], [3.0, 3.0], [0.0, 1.0])
+    scen = sc.Scenario(linear.plant, p, p, jnp.zeros(4), ref, None, SimConfig(dt=%r, horizon=%r))
+    return Problem(scen, PD, PDGains(jnp.full(2, 100.0), jnp.full(2, 20.0)), {}, scale_inertia,
+                   jnp.array([1.0, 0.5]))
+
+CFG = mc.MCConfig(sampler=sc.SamplerConfig(initial_error=0.05, noise_std=((1e-3, 1e-3), (1e-2, 1e-2))),
+                  u_limit=30.0, n_time=20, hf_cutoff=20.0)
+""" % (DT, HORIZON)
+_ns: dict = {}
+exec(PROBLEM_SRC, _ns)
+make_problem, CFG = _ns["make_problem"], _ns["CFG"]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    prob = make_problem()
+    samples = mc.draw_samples(jax.random.PRNGKey(0), N, prob.nominal_amplitude, CFG.sampler)
+    whole = mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, N)
+    single = mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, samples, N, compiled=whole)])
+    return prob, samples, whole, single
+
+
+@pytest.fixture(scope="module")
+def chunk3(setup):
+    prob, samples, _, _ = setup
+    return mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, 3)
+
+
+def _assert_same(a: mc.SampleMetrics, b: mc.SampleMetrics, rtol=1e-12):
+    for name in a._fields:
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        assert x.shape == y.shape, name
+        np.testing.assert_allclose(x.astype(float), y.astype(float), rtol=rtol, atol=1e-300, err_msg=name)
+
+
+def test_plan_chunks_rounds_to_device_multiple():
+    assert mc.plan_chunks(10, 3, 4) == (4, 3)
+    assert mc.plan_chunks(4096, 256, 3) == (258, 16)
+    assert mc.plan_chunks(5, 100, 4) == (8, 1)
+    assert mc.plan_chunks(4096, 256, 1) == (256, 16)
+    with pytest.raises(ValueError, match="chunk_size"):
+        mc.plan_chunks(10, 0)
+
+
+def test_chunked_equals_unchunked_and_padding_dropped(setup, chunk3):
+    prob, samples, _, single = setup
+    chunks = list(mc.iter_chunks(prob, CFG, prob.base_gains, samples, 3, compiled=chunk3))
+    assert [(r.start, r.stop) for r in chunks] == [(0, 3), (3, 6), (6, 9), (9, 10)]
+    _assert_same(mc.concat([r.metrics for r in chunks]), single)
+    np.testing.assert_array_equal(single.index, np.arange(N))
+
+
+def test_same_key_same_result_different_key_differs(setup):
+    prob, samples, whole, single = setup
+    again = mc.draw_samples(jax.random.PRNGKey(0), N, prob.nominal_amplitude, CFG.sampler)
+    other = mc.draw_samples(jax.random.PRNGKey(1), N, prob.nominal_amplitude, CFG.sampler)
+    run = lambda s: mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, s, N, compiled=whole)])
+    _assert_same(run(again), single, rtol=0)
+    m_other = run(other)
+    assert np.all(m_other.mass_scale != single.mass_scale)
+    assert np.all(m_other.stable_error_max != single.stable_error_max)
+    # a sample's draws depend on (key, index) only, not on where the batch starts
+    tail = mc.draw_samples(jax.random.PRNGKey(0), 4, prob.nominal_amplitude, CFG.sampler, start=6)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, tail, mc.take(samples, np.arange(6, 10)))
+
+
+def test_in_jit_metrics_match_numpy_on_the_full_trajectory(setup):
+    prob, samples, _, single = setup
+    i = 7
+    one = jax.tree_util.tree_map(lambda a: jnp.asarray(a[i]), samples)
+    pp, s0, dist, noise = mc.sample_inputs(prob, CFG, one)
+    s = prob.scenario
+    tr = simulate(s.plant, PD, prob.base_gains, pp, s.model_params, s0, s.reference, dist, s.config, noise=noise)
+    t, e, u = np.asarray(tr.t), np.asarray(tr.error), np.asarray(tr.u)
+    stable = t >= t[0] + 0.5 * (t[-1] - t[0])
+    m = mc.take(single, i)
+    np.testing.assert_allclose(m.stable_error, np.abs(e[stable]).max(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(m.stable_error_max, np.abs(e[stable]).max(), rtol=1e-12)
+    np.testing.assert_allclose(m.rms_error, np.sqrt((e**2).mean(axis=0)), rtol=1e-12)
+    np.testing.assert_allclose(m.peak_force, np.abs(u).max(), rtol=1e-12)
+    np.testing.assert_allclose(m.rms_force, np.sqrt((u**2).mean()), rtol=1e-12)
+    ks = np.flatnonzero(stable)
+    tv = np.abs(u[ks[1:]] - u[ks[:-1]]).sum(axis=0) / (t[ks[-1]] - t[ks[0]])
+    np.testing.assert_allclose(m.chattering, tv.mean(), rtol=1e-12)
+    assert bool(m.saturated) == bool(np.abs(u).max() > CFG.u_limit)
+    # envelope: 100 steps into 20 windows of 5 steps
+    env = np.array([[np.abs(e[5 * w:5 * w + 5, j]).max() for j in range(2)] for w in range(20)])
+    np.testing.assert_allclose(m.envelope, env, rtol=1e-12)
+    np.testing.assert_allclose(mc.envelope_times(t, CFG.n_time), t[::5])
+    # the sample really got its perturbation: noisy measurement, scaled mass, initial offset
+    assert np.asarray(noise).std() > 0
+    np.testing.assert_allclose(pp.M, np.eye(2) * samples.pert.mass_scale[i])
+    np.testing.assert_allclose(np.asarray(tr.y[0]), samples.pert.initial_error[i], rtol=1e-12)
+
+
+def _unstable_above(threshold):
+    # Samples whose inertia factor exceeds the threshold get a large negative
+    # stiffness (ÿ ≈ 10⁴ y, e-folding in 10 ms): they blow up within the horizon.
+    def scale(params, factor):
+        K = jnp.where(factor > threshold, -1e4, 0.0) * jnp.eye(2)
+        return params._replace(M=params.M * factor, K=K)
+
+    return scale
+
+
+def test_unstable_sample_is_flagged_and_the_rest_stay_finite(setup):
+    _, samples, _, single = setup
+    ms = samples.pert.mass_scale
+    order = np.argsort(ms)
+    bad = order[-1]
+    prob = make_problem(_unstable_above(0.5 * (ms[order[-1]] + ms[order[-2]])))
+    m = mc.evaluate(prob, CFG, prob.base_gains, samples, N)
+    assert np.flatnonzero(m.diverged).tolist() == [bad]
+    assert np.isfinite(m.t_diverged[bad]) and 0 < m.t_diverged[bad] < HORIZON
+    assert np.all(np.isinf(np.delete(m.t_diverged, bad)))
+    for name in mc.STAT_FIELDS:
+        assert np.all(np.isfinite(np.asarray(getattr(m, name)))), name
+    keep = np.delete(np.arange(N), bad)
+    # the stable samples are those of the all-stable run, untouched by the bad one
+    _assert_same(mc.take(m, keep), mc.take(single, keep))
+    summary = mc.summarize(m)
+    assert summary["n_diverged"] == 1 and summary["fraction_diverged"] == pytest.approx(0.1)
+    assert summary["n_valid"] == N - 1
+    x = single.stable_error_max[keep]
+    assert summary["stable_error_max"]["mean"] == pytest.approx(x.mean(), rel=1e-12)
+    assert summary["stable_error_max"]["p95"] == pytest.approx(np.percentile(x, 95), rel=1e-12)
+    assert summary["stable_error_max"]["max"] == pytest.approx(x.max(), rel=1e-12)
+    bands = mc.error_bands(m)
+    np.testing.assert_allclose(bands, np.percentile(single.envelope[keep], [5, 50, 95], axis=0), rtol=1e-12)
+
+
+SUBPROCESS = """
+import os, sys
+sys.path[:0] = [{root!r}, {tests!r}]
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+assert len(jax.devices()) == 4, jax.devices()
+exec(open({src!r}).read())
+from jaxrobot import montecarlo as mc
+prob = make_problem()
+samples = mc.draw_samples(jax.random.PRNGKey(0), {n}, prob.nominal_amplitude, CFG.sampler)
+mesh = mc.make_mesh()
+assert mesh.size == 4
+comp = mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, 4, mesh)
+out = comp.fn(mc.shard(prob.base_gains, mesh, mc.PartitionSpec()), mc.shard(mc.chunk_samples(samples, 0, 4), mesh))
+assert len(out.stable_error_max.sharding.device_set) == 4
+assert len(out.stable_error_max.addressable_shards) == 4
+assert mc.plan_chunks({n}, 3, 4)[0] == 4  # chunk 3 -> 4 on 4 devices, last chunk padded
+m = mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, samples, 3, compiled=comp)])
+np.savez({out!r}, **m._asdict())
+print("devices", len(jax.devices()))
+"""
+
+
+def test_sharded_on_four_host_devices_equals_single_device(setup, tmp_path):
+    _, _, _, single = setup
+    src = tmp_path / "problem.py"
+    src.write_text(PROBLEM_SRC)
+    out = tmp_path / "sharded.npz"
+    script = tmp_path / "run4.py"
+    script.write_text(SUBPROCESS.format(root=ROOT, tests=os.path.join(ROOT, "tests"), src=str(src), n=N,
+                                        out=str(out)))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "devices 4" in res.stdout
+    with np.load(out) as z:
+        sharded = mc.SampleMetrics(**{k: z[k] for k in z.files})
+    _assert_same(sharded, single, rtol=1e-10)
+
+
+# --------------------------------------------------------------------------
+# Statistics against numpy.
+
+
+def test_masked_percentile_matches_numpy():
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((37, 3)) * np.array([1.0, 10.0, 0.01])
+    valid = rng.random(37) > 0.3
+    x_bad = x.copy()
+    x_bad[~valid] = np.where(rng.random(((~valid).sum(), 3)) > 0.5, np.nan, np.inf)
+    q = np.array([0.0, 5.0, 33.3, 50.0, 95.0, 99.0, 100.0])
+    got = np.asarray(mc.masked_percentile(x_bad, valid, q))
+    np.testing.assert_allclose(got, np.percentile(x[valid], q, axis=0), rtol=1e-13)
+    np.testing.assert_allclose(np.asarray(mc.masked_percentile(x_bad[:, 1], valid, 95.0)),
+                               np.percentile(x[valid, 1], 95.0), rtol=1e-13)
+    np.testing.assert_allclose(mc.masked_mean(x_bad, valid), x[valid].mean(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(mc.masked_max(x_bad, valid), x[valid].max(axis=0), rtol=0)
+    # ties and a single valid value
+    ties = np.array([2.0, 2.0, 2.0, 5.0])
+    np.testing.assert_allclose(mc.masked_percentile(ties, np.ones(4, bool), q), np.percentile(ties, q))
+    one = np.zeros(4, bool)
+    one[2] = True
+    np.testing.assert_allclose(mc.masked_percentile(ties, one, q), np.full(q.shape, 2.0))
+    # nothing valid -> NaN, not an error
+    none = np.zeros(4, bool)
+    assert np.all(np.isnan(mc.masked_percentile(ties, none, q)))
+    assert np.isnan(mc.masked_mean(ties, none)) and np.isnan(mc.masked_max(ties, none))
+
+
+def _fake_metrics(B=8):
+    rng = np.random.default_rng(0)
+    z = lambda *s: rng.random((B,) + s)
+    return mc.SampleMetrics(
+        index=np.arange(B), stable_error=z(3), stable_error_max=z(), rms_error=z(3), chattering=z(),
+        hf_fraction=z(), peak_force=np.linspace(1.0, 8.0, B), rms_force=z(),
+        diverged=np.arange(B) == 2, t_diverged=np.where(np.arange(B) == 2, 0.5, np.inf),
+        nonfinite=np.arange(B) == 5, saturated=np.linspace(1.0, 8.0, B) > 6.5, mass_scale=z(),
+        initial_error=z(3), dist_amplitude=z(), envelope=z(4, 3))
+
+
+def test_summarize_counts_and_statistics():
+    m = _fake_metrics()
+    m = m._replace(chattering=np.where(np.arange(8) == 5, np.nan, m.chattering))
+    s = mc.summarize(m)
+    keep = np.array([0, 1, 3, 4, 6, 7])
+    assert (s["n_samples"], s["n_diverged"], s["n_nonfinite"], s["n_valid"]) == (8, 1, 1, 6)
+    assert s["n_saturated"] == 2 and s["fraction_saturated"] == pytest.approx(0.25)
+    assert s["chattering"]["p50"] == pytest.approx(np.median(m.chattering[keep]), rel=1e-13)
+    assert s["chattering"]["p99"] == pytest.approx(np.percentile(m.chattering[keep], 99), rel=1e-13)
+    np.testing.assert_allclose(s["stable_error"]["mean"], m.stable_error[keep].mean(axis=0), rtol=1e-13)
+    json.dumps(s, allow_nan=False)  # JSON-ready, no NaN
+
+
+# --------------------------------------------------------------------------
+# The script's chunk files and resume.
+
+
+def test_chunk_files_resume_and_corruption(setup, chunk3, tmp_path):
+    from experiments import monte_carlo as script
+
+    prob, samples, _, single = setup
+    folder = tmp_path / "chunks"
+    seen = []
+    run = lambda resume: script.run_controller(
+        "pd", prob, CFG, prob.base_gains, samples, 3, None, str(folder), "hash-a", resume,
+        log=lambda msg: seen.append(msg), compiled=chunk3)
+    m, info = run(False)
+    _assert_same(m, single)
+    assert info["chunks_computed"] == 4 and info["chunks_resumed"] == 0
+    assert [msg.split(" (")[0] for msg in seen if "samples/s" in msg] == [f"[pd] chunk {c}/4" for c in range(1, 5)]
+    files = sorted(os.listdir(folder))
+    assert files == [f"chunk_{c:05d}.npz" for c in range(4)]
+    os.remove(folder / files[1])
+    m2, info2 = run(True)
+    assert info2["chunks_computed"] == 1 and info2["chunks_resumed"] == 3
+    _assert_same(m2, single)
+    (folder / files[2]).write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="corrupt"):
+        run(True)
+    with pytest.raises(ValueError, match="different run configuration"):
+        script.run_controller("pd", prob, CFG, prob.base_gains, samples, 3, None, str(folder), "hash-b", True,
+                              log=lambda msg: None, compiled=chunk3)
+    m3, info3 = run(False)  # no resume: starts afresh, overwriting the corrupt file
+    assert info3["chunks_computed"] == 4
+    _assert_same(m3, single)
