@@ -1,5 +1,5 @@
 """Monte-Carlo evaluation (jaxrobot.montecarlo, experiments.monte_carlo) on the linear plant:
-sharded (4 forced host devices) == single device, chunked == unchunked,
+sharded (4 forced host devices; 2 processes via jax.distributed) == single device, chunked == unchunked,
 reproducibility by key, divergence isolation, in-jit metrics against numpy on
 the full trajectory, statistics against numpy, chunk files and resume."""
 import json
@@ -49,7 +49,7 @@ make_problem, CFG = _ns["make_problem"], _ns["CFG"]
 
 
 @pytest.fixture(scope="module")
-def setup():
+def setup(spawned):  # the subprocesses start first and overlap with everything else
     prob = make_problem()
     samples = mc.draw_samples(jax.random.PRNGKey(0), N, prob.nominal_amplitude, CFG.sampler)
     whole = mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, N)
@@ -166,10 +166,18 @@ def test_unstable_sample_is_flagged_and_the_rest_stay_finite(setup):
     np.testing.assert_allclose(bands, np.percentile(single.envelope[keep], [5, 50, 95], axis=0), rtol=1e-12)
 
 
+# Runs in a fresh interpreter: `python run.py OUT [NPROC PID PORT]`. With NPROC > 1 it joins a
+# jax.distributed job on localhost (gloo CPU collectives); either way the global mesh has 4 devices.
 SUBPROCESS = """
 import os, sys
 sys.path[:0] = [{root!r}, {tests!r}]
 import jax
+out_path, nproc = sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 1
+if nproc > 1:
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address="localhost:" + sys.argv[4], num_processes=nproc,
+                               process_id=int(sys.argv[3]), initialization_timeout=120)
+    assert jax.process_count() == nproc
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 assert len(jax.devices()) == 4, jax.devices()
@@ -182,29 +190,84 @@ assert mesh.size == 4
 comp = mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, 4, mesh)
 out = comp.fn(mc.shard(prob.base_gains, mesh, mc.PartitionSpec()), mc.shard(mc.chunk_samples(samples, 0, 4), mesh))
 assert len(out.stable_error_max.sharding.device_set) == 4
-assert len(out.stable_error_max.addressable_shards) == 4
+assert len(out.stable_error_max.addressable_shards) == 4 // nproc
 assert mc.plan_chunks({n}, 3, 4)[0] == 4  # chunk 3 -> 4 on 4 devices, last chunk padded
 m = mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, samples, 3, compiled=comp)])
-np.savez({out!r}, **m._asdict())
-print("devices", len(jax.devices()))
+np.savez(out_path, **m._asdict())
+print("devices", len(jax.devices()), "processes", jax.process_count())
 """
 
 
-def test_sharded_on_four_host_devices_equals_single_device(setup, tmp_path):
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def spawned(tmp_path_factory):
+    """Start the 4-device single-process run and the 2-process × 2-device distributed run at
+    once, in the background, so that they overlap with the in-process tests."""
+    d = tmp_path_factory.mktemp("mc_subprocess")
+    (d / "problem.py").write_text(PROBLEM_SRC)
+    script = d / "run.py"
+    script.write_text(SUBPROCESS.format(root=ROOT, tests=os.path.join(ROOT, "tests"), src=str(d / "problem.py"),
+                                        n=N))
+    base = dict(os.environ, JAX_PLATFORMS="cpu")
+    four = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    two = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    port = str(_free_port())
+    run = lambda args, env: subprocess.Popen([sys.executable, str(script)] + args, env=env, text=True,
+                                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    procs = dict(
+        single=[run([str(d / "sharded.npz")], four)],
+        distributed=[run([str(d / f"dist{i}.npz"), "2", str(i), port], two) for i in range(2)],
+    )
+    yield d, procs
+    for ps in procs.values():
+        for proc in ps:
+            if proc.poll() is None:
+                proc.kill()
+
+
+def _wait(procs, timeout=300):
+    outs = []
+    for proc in procs:
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            for q in procs:
+                q.kill()
+            pytest.fail(f"subprocess did not finish in {timeout} s")
+        assert proc.returncode == 0, err[-3000:]
+        outs.append(out)
+    return outs
+
+
+def _load(path) -> mc.SampleMetrics:
+    with np.load(path) as z:
+        return mc.SampleMetrics(**{k: z[k] for k in z.files})
+
+
+def test_sharded_on_four_host_devices_equals_single_device(setup, spawned):
     _, _, _, single = setup
-    src = tmp_path / "problem.py"
-    src.write_text(PROBLEM_SRC)
-    out = tmp_path / "sharded.npz"
-    script = tmp_path / "run4.py"
-    script.write_text(SUBPROCESS.format(root=ROOT, tests=os.path.join(ROOT, "tests"), src=str(src), n=N,
-                                        out=str(out)))
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr[-3000:]
-    assert "devices 4" in res.stdout
-    with np.load(out) as z:
-        sharded = mc.SampleMetrics(**{k: z[k] for k in z.files})
-    _assert_same(sharded, single, rtol=1e-10)
+    d, procs = spawned
+    (out,) = _wait(procs["single"])
+    assert "devices 4 processes 1" in out
+    _assert_same(_load(d / "sharded.npz"), single, rtol=1e-10)
+
+
+def test_two_processes_with_jax_distributed_equal_single_device(setup, spawned):
+    # jax.distributed.initialize on localhost, gloo CPU collectives, 2 processes × 2 host devices;
+    # each process gathers the full result (process_allgather).
+    _, _, _, single = setup
+    d, procs = spawned
+    outs = _wait(procs["distributed"])
+    assert all("devices 4 processes 2" in o for o in outs)
+    for i in range(2):
+        _assert_same(_load(d / f"dist{i}.npz"), single, rtol=1e-10)
 
 
 # --------------------------------------------------------------------------
