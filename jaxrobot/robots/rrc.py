@@ -1,0 +1,497 @@
+"""3-RRC translational parallel robot (MODELS.md §2, seed 001): branch chains + Udwadia–Kalaba.
+
+Limb i is a planar RR arm in the plane through ``E_i`` spanned by ``(a_i, b_i)``;
+both revolute axes and the C joint are parallel to ``u_i``. Full coordinates
+(n = 9) and constraints (m = 6)::
+
+    q = (θ11, θ12, θ21, θ22, θ31, θ32, x, y, z)
+    φ_i(q) = ρ_i(p) − e_i(θ_i1, θ_i2),   ρ_i = (a_i·(p − E_i), b_i·(p − E_i)),
+    e_i = L1 (cos θ_i1, sin θ_i1) + L2 (cos(θ_i1+θ_i2), sin(θ_i1+θ_i2))
+
+Unconstrained system (three free RR arms, Lagrange in closed form, plus a free
+point mass mp): ``M(q) q̈ = Q(q, q̇, τ)``, actuator torques τ on θ_i1, gravity
+−z. With ``lc = L/2`` and centroidal inertias ``I1, I2`` about ``u_i``, per arm::
+
+    M11 = m1 lc1² + I1 + m2 (L1² + lc2² + 2 L1 lc2 cos θ2) + I2
+    M12 = m2 (lc2² + L1 lc2 cos θ2) + I2,    M22 = m2 lc2² + I2
+    Q_cor = h (2 θ̇1 θ̇2 + θ̇2², −θ̇1²),      h = m2 L1 lc2 sin θ2
+    Q_grav = −∂V/∂θ with the in-plane gravity γ_i = −g (a_i·e_z, b_i·e_z)
+
+The constrained motion is Udwadia–Kalaba (:mod:`jaxrobot.constraints`), the
+C-joint friction its non-ideal part ``C(q, q̇)``.
+
+Reduced model in the actuated angles θ1 = q[[0, 2, 4]]: ``q̇ = T θ̇1`` with
+``T = S_a − S_p (A S_p)⁻¹ A S_a`` (S_a, S_p select actuated / passive
+coordinates) and ``Ṫ θ̇1 = S_p (A S_p)⁻¹ b``. Projecting ``M q̈ = Q + Qc`` on
+T (``Tᵀ Aᵀ = 0``, ``Tᵀ Qc_nonideal = Tᵀ C``)::
+
+    M_r θ̈1 + h_r = τ,   M_r = Tᵀ M T,   h_r = Tᵀ (M Ṫ θ̇1 − Q_passive − C)
+
+so friction enters ``h_r`` iff the friction coefficients in ``params`` are
+nonzero (``without_friction`` gives the nominal frictionless model).
+
+Simulation (``plant``): state ``(q, q̇)`` (18,); U-K accelerations with
+Baumgarte stabilisation (critically damped, ``alpha = beta = ω_n = 50 rad/s``,
+``ω_n h = 0.05`` at the default 1 ms RK4 step), and after every control period
+a Newton projection of the passive coordinates (θ_i2, p) onto ``φ = 0`` and of
+their rates onto ``A q̇ = 0``, the actuated angles and rates held (so the
+measured output is not touched). ``params.projection`` (1.0 on, 0.0 off) is a
+traced switch, so stabilised and unstabilised runs can share one compilation.
+
+Choices where MODELS.md is silent: centres of mass at mid-length, inertias
+``I = m L²/12`` about the centroidal axis parallel to ``u_i`` (fields, so they
+can be scaled); the reported ``Qc_*`` extras are the forces actually applied in
+the simulation (Baumgarte right-hand side, which differs from the ideal one by
+``O(β² |φ|)``); FK is Newton from the home position with an implicit-function
+gradient (one Newton step from the stop-gradient solution).
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.linalg import block_diag
+
+from jaxrobot.constraints import baumgarte_rhs, project_position_velocity, udwadia_kalaba
+from jaxrobot.plant import ControlModel, Plant
+
+Array = Any
+
+# ---------------------------------------------------------------------------
+# Geometry (module constants). Axis indices: u_i = e[U_IDX[i]], a_i = e[A_IDX[i]], b_i = e[B_IDX[i]].
+U_IDX = (0, 1, 2)
+A_IDX = (1, 2, 0)
+B_IDX = (2, 0, 1)
+E_ORIGINS = np.array([[0.0, -0.3, -0.3], [-0.3, 0.0, -0.3], [-0.3, -0.3, 0.0]])
+U_AXES = np.eye(3)[list(U_IDX)]  # (3, 3) row i is u_i
+A_AXES = np.eye(3)[list(A_IDX)]
+B_AXES = np.eye(3)[list(B_IDX)]
+
+ACTUATED = (0, 2, 4)  # θ_i1 in q
+PASSIVE_ANGLES = (1, 3, 5)  # θ_i2 in q
+PLATFORM = (6, 7, 8)  # p in q
+PASSIVE = PASSIVE_ANGLES + PLATFORM
+
+_EA = tuple(float(E_ORIGINS[i, A_IDX[i]]) for i in range(3))  # a_i · E_i
+_EB = tuple(float(E_ORIGINS[i, B_IDX[i]]) for i in range(3))
+_AZ = tuple(float(A_AXES[i, 2]) for i in range(3))  # a_i · e_z
+_BZ = tuple(float(B_AXES[i, 2]) for i in range(3))
+# ∂ρ/∂p, (6, 3): rows (a_1, b_1, a_2, b_2, a_3, b_3)
+_P6 = tuple(tuple(float(v) for v in row) for row in np.stack([A_AXES, B_AXES], axis=1).reshape(6, 3))
+
+
+class Params(NamedTuple):
+    """Physical parameters (SI); every leaf may be traced, vmapped, differentiated."""
+
+    L1: Array = 0.30  # driving link length [m]
+    L2: Array = 0.30  # driven link length [m]
+    m1: Array = 0.6  # driving link mass [kg]
+    m2: Array = 0.4  # driven link mass [kg]
+    mp: Array = 1.0  # platform + C-joint sleeves [kg]
+    I1: Array = 0.6 * 0.30**2 / 12  # driving link centroidal inertia about u_i [kg m²]
+    I2: Array = 0.4 * 0.30**2 / 12  # driven link centroidal inertia about u_i [kg m²]
+    g: Array = 9.81  # gravity along −z [m/s²]
+    f_c: Array = 2.0  # C-joint Coulomb sliding friction [N]
+    v_s: Array = 0.01  # tanh smoothing velocity of the Coulomb term [m/s]
+    f_v: Array = 1.5  # C-joint viscous sliding friction [N s/m]
+    c_r: Array = 0.02  # C-joint rotational viscous friction [N m s]
+    alpha: Array = 50.0  # Baumgarte damping gain [1/s] (b − 2α φ̇ − β² φ)
+    beta: Array = 50.0  # Baumgarte stiffness gain [1/s]
+    projection: Array = 1.0  # 1.0: project onto φ = 0 after each control period, 0.0: don't
+    workspace: Array = 0.08  # half-width of the cubic workspace |x|,|y|,|z| ≤ workspace [m]
+
+
+def default_params() -> Params:
+    """The reference robot of MODELS.md §2 (with C-joint friction)."""
+    return Params()
+
+
+def scale_inertia(params: Params, factor: Array) -> Params:
+    """Every mass and inertia scaled by ``factor`` (e.g. 0.9 for a nominal model)."""
+    return params._replace(
+        m1=params.m1 * factor, m2=params.m2 * factor, mp=params.mp * factor,
+        I1=params.I1 * factor, I2=params.I2 * factor,
+    )
+
+
+def without_friction(params: Params) -> Params:
+    """Friction coefficients set to zero (v_s kept: it only shapes the zero Coulomb term)."""
+    return params._replace(f_c=0.0 * params.f_c, f_v=0.0 * params.f_v, c_r=0.0 * params.c_r)
+
+
+# ---------------------------------------------------------------------------
+# Kinematics.
+
+
+def _c(values, like):
+    return jnp.asarray(values, dtype=jnp.result_type(like))
+
+
+def _split(q: Array):
+    """q (9,) -> θ1 (3,), θ2 (3,), p (3,)."""
+    return q[0:6:2], q[1:6:2], q[6:9]
+
+
+def _assemble(theta1: Array, theta2: Array, p: Array) -> Array:
+    return jnp.concatenate([jnp.stack([theta1, theta2], axis=1).reshape(6), p])
+
+
+def plane_coordinates(p: Array) -> Array:
+    """ρ_i = (a_i·(p − E_i), b_i·(p − E_i)), (3, 2) for p (3,)."""
+    ra = p[jnp.asarray(A_IDX)] - _c(_EA, p)
+    rb = p[jnp.asarray(B_IDX)] - _c(_EB, p)
+    return jnp.stack([ra, rb], axis=1)
+
+
+def _arm_end(params: Params, theta1: Array, theta2: Array) -> Array:
+    """e_i (3, 2)."""
+    t12 = theta1 + theta2
+    return jnp.stack(
+        [params.L1 * jnp.cos(theta1) + params.L2 * jnp.cos(t12), params.L1 * jnp.sin(theta1) + params.L2 * jnp.sin(t12)],
+        axis=1,
+    )
+
+
+def _elbow_angles(params: Params, p: Array):
+    """Elbow-branch IK per limb: θ1 (3,), θ2 ∈ (0, π) (3,). Finite gradient even at |cos θ2| = 1."""
+    rho = plane_coordinates(p)
+    r2 = jnp.sum(rho * rho, axis=1)
+    c2 = jnp.clip((r2 - params.L1**2 - params.L2**2) / (2 * params.L1 * params.L2), -1.0, 1.0)
+    s2 = jnp.sqrt(jnp.maximum(1.0 - c2 * c2, jnp.finfo(jnp.result_type(c2)).tiny))
+    theta2 = jnp.arctan2(s2, c2)
+    theta1 = jnp.arctan2(rho[:, 1], rho[:, 0]) - jnp.arctan2(params.L2 * s2, params.L1 + params.L2 * c2)
+    return theta1, theta2
+
+
+def inverse_kinematics(params: Params, p: Array) -> Array:
+    """Full coordinates q (9,) of platform position p (3,), elbow branch θ_i2 ∈ (0, π)."""
+    theta1, theta2 = _elbow_angles(params, p)
+    return _assemble(theta1, theta2, p)
+
+
+def _fk_residual(params: Params, theta1: Array, p: Array) -> Array:
+    """|ρ_i(p) − elbow_i|² − L2² (3,): the platform lies on three cylinders about u_i."""
+    elbow = params.L1 * jnp.stack([jnp.cos(theta1), jnp.sin(theta1)], axis=1)
+    d = plane_coordinates(p) - elbow
+    return jnp.sum(d * d, axis=1) - params.L2**2
+
+
+def _fk_jacobian(params: Params, theta1: Array, p: Array) -> Array:
+    """∂/∂p of :func:`_fk_residual`, (3, 3): row i = 2 (link-2 vector of limb i in 3-D)."""
+    elbow = params.L1 * jnp.stack([jnp.cos(theta1), jnp.sin(theta1)], axis=1)
+    d = plane_coordinates(p) - elbow
+    P = _c(_P6, p).reshape(3, 2, 3)
+    return 2.0 * jnp.einsum("ik,ikj->ij", d, P)
+
+
+def forward_kinematics(params: Params, theta1: Array, iters: int = 6, p0: Array | None = None) -> Array:
+    """Platform position p (3,) of actuated angles θ1 (3,): Newton, ``iters`` (static) steps from p0 (home).
+
+    Jit-friendly (no convergence test inside): 4 steps from home converge to
+    round-off over the whole workspace, 6 leave a margin (see :func:`check_forward_kinematics`).
+    The gradient is the implicit one, ``dp = −J⁻¹ ∂F/∂θ1 dθ1``: the loop runs
+    on stop-gradient values and one final Newton step carries the derivative.
+    """
+    th = jax.lax.stop_gradient(theta1)
+    prm = jax.lax.stop_gradient(params)
+    p = jnp.zeros((3,), jnp.result_type(theta1)) if p0 is None else jnp.asarray(p0)
+
+    def newton(_, p):
+        return p - jnp.linalg.solve(_fk_jacobian(prm, th, p), _fk_residual(prm, th, p))
+
+    p = jax.lax.stop_gradient(jax.lax.fori_loop(0, iters, newton, p))
+    J = jax.lax.stop_gradient(_fk_jacobian(prm, th, p))
+    return p - jnp.linalg.solve(J, _fk_residual(params, theta1, p))
+
+
+def constraint_residual(params: Params, q: Array) -> Array:
+    """φ(q) = ρ_i(p) − e_i(θ_i1, θ_i2), stacked (6,) [m]."""
+    theta1, theta2, p = _split(q)
+    return (plane_coordinates(p) - _arm_end(params, theta1, theta2)).reshape(6)
+
+
+def constraint_matrices(params: Params, q: Array, qd: Array) -> tuple[Array, Array]:
+    """``A = ∂φ/∂q`` (6, 9) and ``b = −Ȧ q̇`` (6,) in closed form (``A q̈ = b``)."""
+    theta1, theta2, _ = _split(q)
+    w1, w2, _ = _split(qd)
+    t12, w12 = theta1 + theta2, w1 + w2
+    L1, L2 = params.L1, params.L2
+    c1, s1, c12, s12 = jnp.cos(theta1), jnp.sin(theta1), jnp.cos(t12), jnp.sin(t12)
+    # −∂e/∂(θ1, θ2) per limb, (3, 2 rows, 2 cols)
+    col1 = jnp.stack([L1 * s1 + L2 * s12, -(L1 * c1 + L2 * c12)], axis=1)
+    col2 = jnp.stack([L2 * s12, -L2 * c12], axis=1)
+    blocks = jnp.stack([col1, col2], axis=2)
+    A = jnp.concatenate([block_diag(blocks[0], blocks[1], blocks[2]), _c(_P6, q)], axis=1)
+    # centripetal acceleration of the arm end: ë|_{θ̈=0} = −(L1 ω1² (c1, s1) + L2 ω12² (c12, s12))
+    b = -jnp.stack([L1 * c1 * w1**2 + L2 * c12 * w12**2, L1 * s1 * w1**2 + L2 * s12 * w12**2], axis=1)
+    return A, b.reshape(6)
+
+
+def _passive_solve(params: Params, q: Array, qd: Array):
+    """T (9, 3) and Ṫ θ̇1 (9,) from A T = 0 and A Ṫ θ̇1 = b."""
+    A, b = constraint_matrices(params, q, qd)
+    act, pas = jnp.asarray(ACTUATED), jnp.asarray(PASSIVE)
+    A_p = A[:, pas]
+    X = jnp.linalg.solve(A_p, jnp.concatenate([-A[:, act], b[:, None]], axis=1))
+    dtype = jnp.result_type(q)
+    T = jnp.zeros((9, 3), dtype).at[act].set(jnp.eye(3, dtype=dtype)).at[pas].set(X[:, :3])
+    Tdot_qd = jnp.zeros((9,), dtype).at[pas].set(X[:, 3])
+    return T, Tdot_qd
+
+
+def passive_rate_map(params: Params, q: Array) -> Array:
+    """T (9, 3) with ``q̇ = T θ̇1`` on the constraint manifold."""
+    return _passive_solve(params, q, jnp.zeros_like(q))[0]
+
+
+# ---------------------------------------------------------------------------
+# Dynamics.
+
+
+def _arm_terms(params: Params, theta2: Array):
+    lc1, lc2 = 0.5 * params.L1, 0.5 * params.L2
+    c2, s2 = jnp.cos(theta2), jnp.sin(theta2)
+    m11 = params.m1 * lc1**2 + params.I1 + params.m2 * (params.L1**2 + lc2**2 + 2 * params.L1 * lc2 * c2) + params.I2
+    m12 = params.m2 * (lc2**2 + params.L1 * lc2 * c2) + params.I2
+    m22 = jnp.broadcast_to(params.m2 * lc2**2 + params.I2, c2.shape)
+    return m11, m12, m22, params.m2 * params.L1 * lc2 * s2
+
+
+def unconstrained_dynamics(params: Params, q: Array, qd: Array, tau: Array) -> tuple[Array, Array]:
+    """Mass matrix M (9, 9) and given force Q (9,) of the free arms and the free platform.
+
+    ``Q`` = actuator torques τ (3,) on θ_i1 + Coriolis/centrifugal + gravity.
+    """
+    theta1, theta2, _ = _split(q)
+    w1, w2, _ = _split(qd)
+    m11, m12, m22, h = _arm_terms(params, theta2)
+    blocks = jnp.stack([jnp.stack([m11, m12], 1), jnp.stack([m12, m22], 1)], 1)  # (3, 2, 2)
+    dtype = jnp.result_type(q)
+    M = block_diag(blocks[0], blocks[1], blocks[2], params.mp * jnp.eye(3, dtype=dtype))
+    t12 = theta1 + theta2
+    gam = -params.g * jnp.stack([_c(_AZ, q), _c(_BZ, q)], axis=1)  # (3, 2) in-plane gravity
+    lc1, lc2 = 0.5 * params.L1, 0.5 * params.L2
+    d1 = jnp.stack([-jnp.sin(theta1), jnp.cos(theta1)], axis=1)
+    d12 = jnp.stack([-jnp.sin(t12), jnp.cos(t12)], axis=1)
+    g2 = params.m2 * lc2 * jnp.sum(gam * d12, axis=1)
+    g1 = (params.m1 * lc1 + params.m2 * params.L1) * jnp.sum(gam * d1, axis=1) + g2
+    Q1 = tau + h * (2 * w1 * w2 + w2**2) + g1
+    Q2 = -h * w1**2 + g2
+    Qp = jnp.zeros((3,), dtype).at[2].set(-params.mp * params.g)
+    return M, jnp.concatenate([jnp.stack([Q1, Q2], axis=1).reshape(6), Qp])
+
+
+def friction_force(params: Params, q: Array, qd: Array) -> Array:
+    """C-joint friction, the non-ideal constraint descriptor C (9,).
+
+    Sliding along u_i (v_i = u_i·ṗ): ``−(f_c tanh(v_i/v_s) + f_v v_i)`` along u_i on
+    the platform. Turning about u_i (w_i = θ̇_i1 + θ̇_i2): ``−c_r w_i`` on θ_i1 and θ_i2.
+    """
+    w1, w2, pd = _split(qd)
+    wr = -params.c_r * (w1 + w2)
+    v = pd[jnp.asarray(U_IDX)]
+    fs = -(params.f_c * jnp.tanh(v / params.v_s) + params.f_v * v)
+    Cp = jnp.zeros_like(pd).at[jnp.asarray(U_IDX)].set(fs)
+    return jnp.concatenate([jnp.stack([wr, wr], axis=1).reshape(6), Cp])
+
+
+def potential_energy(params: Params, q: Array) -> Array:
+    """Gravitational potential energy V(q) [J] (zero at z = 0 of the base frame)."""
+    theta1, theta2, p = _split(q)
+    lc1, lc2 = 0.5 * params.L1, 0.5 * params.L2
+    t12 = theta1 + theta2
+    a1, b1 = lc1 * jnp.cos(theta1), lc1 * jnp.sin(theta1)
+    a2 = params.L1 * jnp.cos(theta1) + lc2 * jnp.cos(t12)
+    b2 = params.L1 * jnp.sin(theta1) + lc2 * jnp.sin(t12)
+    Ez = _c(tuple(float(e) for e in E_ORIGINS[:, 2]), q)
+    az, bz = _c(_AZ, q), _c(_BZ, q)
+    z1, z2 = Ez + a1 * az + b1 * bz, Ez + a2 * az + b2 * bz
+    return params.g * (params.m1 * jnp.sum(z1) + params.m2 * jnp.sum(z2) + params.mp * p[2])
+
+
+def energy(params: Params, q: Array, qd: Array) -> Array:
+    """Mechanical energy ``½ q̇ᵀ M q̇ + V(q)`` [J]."""
+    M, _ = unconstrained_dynamics(params, q, qd, jnp.zeros((3,), jnp.result_type(q)))
+    return 0.5 * qd @ M @ qd + potential_energy(params, q)
+
+
+def _uk(params, q, qd, tau, friction, stabilize):
+    M, Q = unconstrained_dynamics(params, q, qd, tau)
+    A, b = constraint_matrices(params, q, qd)
+    if stabilize:
+        b = baumgarte_rhs(A, b, constraint_residual(params, q), A @ qd, params.alpha, params.beta)
+    C = friction_force(params, q, qd) if friction else None
+    return udwadia_kalaba(M, Q, A, b, C, full_rank=True)
+
+
+def uk_dynamics(params: Params, q: Array, qd: Array, tau: Array, friction: bool = True):
+    """Udwadia–Kalaba motion of the 3-RRC: ``(q̈, Qc_ideal, Qc_nonideal)``, each (9,).
+
+    ``friction`` (static) adds the C-joint friction as the non-ideal force.
+    A has full row rank away from singularities (``check_state`` rejects them),
+    so the Cholesky form of ``B⁺`` is used.
+    """
+    return _uk(params, q, qd, tau, friction, stabilize=False)
+
+
+def reduced_model(params: Params, theta1: Array, theta1d: Array) -> ControlModel:
+    """Nominal model ``M_r θ̈1 + h_r = τ`` in the actuated angles (B = I)."""
+    p = forward_kinematics(params, theta1)
+    _, theta2 = _elbow_angles(params, p)
+    q = _assemble(theta1, theta2, p)
+    T, _ = _passive_solve(params, q, jnp.zeros_like(q))
+    qd = T @ theta1d
+    _, Tdot_qd = _passive_solve(params, q, qd)
+    M, Qp = unconstrained_dynamics(params, q, qd, jnp.zeros_like(theta1))
+    C = friction_force(params, q, qd)
+    return ControlModel(M=T.T @ M @ T, h=T.T @ (M @ Tdot_qd - Qp - C), B=jnp.eye(3, dtype=jnp.result_type(q)))
+
+
+def nonideal_force_actuated(params: Params, q: Array, qd: Array) -> Array:
+    """Friction seen in the actuated coordinates, ``Tᵀ C`` (3,) (= ``Tᵀ Qc_nonideal``)."""
+    return passive_rate_map(params, q).T @ friction_force(params, q, qd)
+
+
+# ---------------------------------------------------------------------------
+# Checks (concrete inputs, outside jit).
+
+
+# jitted helpers for the concrete-input checks below (one compilation each, not per-op dispatch)
+_fk_jit = jax.jit(forward_kinematics, static_argnames="iters")
+_fk_residual_jit = jax.jit(_fk_residual)
+_ik_jit = jax.jit(inverse_kinematics)
+_residual_jit = jax.jit(constraint_residual)
+_matrices_jit = jax.jit(constraint_matrices)
+
+
+def check_position(params: Params, p: Array, singular_tol: float = 0.05) -> None:
+    """Raise ``ValueError`` if p is outside the workspace, unreachable or (near-)singular.
+
+    ``singular_tol`` bounds ``sin θ_i2`` (stretched/folded limb) and the
+    determinant of the unit link-2 directions (parallel singularity: the
+    platform gains a free direction when the three are coplanar).
+    """
+    p = np.asarray(p, dtype=float)
+    if p.shape != (3,):
+        raise ValueError(f"platform position must have shape (3,), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"platform position is not finite: {p}")
+    ws = float(params.workspace)
+    for j, name in enumerate("xyz"):
+        if abs(p[j]) > ws * (1 + 1e-12):
+            raise ValueError(f"platform position {name}={p[j]:.4g} m is outside the workspace |{name}| <= {ws} m")
+    L1, L2 = float(params.L1), float(params.L2)
+    links = []
+    for i in range(3):
+        d = p - E_ORIGINS[i]
+        ra, rb = A_AXES[i] @ d, B_AXES[i] @ d
+        r = float(np.hypot(ra, rb))
+        if r > L1 + L2 or r < abs(L1 - L2):
+            raise ValueError(
+                f"limb {i + 1} cannot reach the platform: |rho_{i + 1}| = {r:.4g} m outside [{abs(L1 - L2):.4g}, {L1 + L2:.4g}] m"
+            )
+        c2 = (r * r - L1 * L1 - L2 * L2) / (2 * L1 * L2)
+        s2 = np.sqrt(max(0.0, 1 - c2 * c2))
+        if s2 < singular_tol:
+            how = "stretched" if c2 > 0 else "folded"
+            raise ValueError(f"limb {i + 1} is {how} (sin theta_{i + 1}2 = {s2:.3g} < {singular_tol}): singular configuration")
+        t1 = np.arctan2(rb, ra) - np.arctan2(L2 * s2, L1 + L2 * c2)
+        elbow = L1 * np.array([np.cos(t1), np.sin(t1)])
+        link2 = (np.array([ra, rb]) - elbow) / L2  # unit direction of the driven link in the plane
+        links.append(link2[0] * A_AXES[i] + link2[1] * B_AXES[i])
+    det = abs(np.linalg.det(np.stack(links)))
+    if det < singular_tol:
+        raise ValueError(f"parallel singularity: the driven links are nearly coplanar (|det| = {det:.3g} < {singular_tol})")
+
+
+def check_forward_kinematics(params: Params, theta1: Array, iters: int = 6, tol: float = 1e-9) -> np.ndarray:
+    """FK with a convergence and branch check; returns p (3,) or raises ``ValueError``."""
+    theta1 = np.asarray(theta1, dtype=float)
+    if theta1.shape != (3,) or not np.all(np.isfinite(theta1)):
+        raise ValueError(f"theta1 must be a finite (3,) vector, got {theta1}")
+    p = _fk_jit(params, jnp.asarray(theta1), iters=iters)
+    pn = np.asarray(p)
+    if not np.all(np.isfinite(pn)):
+        raise ValueError(f"forward kinematics diverged for theta1 = {theta1}")
+    res = np.asarray(_fk_residual_jit(params, jnp.asarray(theta1), p)) / (2 * float(params.L2))  # ≈ length error [m]
+    if np.max(np.abs(res)) > tol:
+        raise ValueError(f"forward kinematics did not converge in {iters} Newton steps (residual {np.max(np.abs(res)):.3g} m)")
+    th_back = np.asarray(_ik_jit(params, p))[0:6:2]
+    err = np.abs(np.angle(np.exp(1j * (np.asarray(th_back) - theta1))))
+    if np.max(err) > 1e-6:
+        raise ValueError(f"forward kinematics converged to a solution off the elbow branch theta_i2 in (0, pi) (limb {int(np.argmax(err)) + 1})")
+    check_position(params, pn)
+    return pn
+
+
+def check_state(params: Params, state: Array, tol: float = 1e-6, singular_tol: float = 0.05) -> None:
+    """Raise ``ValueError`` unless state (18,) is a consistent, regular, in-workspace robot state."""
+    state = np.asarray(state, dtype=float)
+    if state.shape != (18,):
+        raise ValueError(f"3-RRC state must have shape (18,) = (q, qd), got {state.shape}")
+    if not np.all(np.isfinite(state)):
+        raise ValueError("3-RRC state contains non-finite values")
+    q, qd = state[:9], state[9:]
+    check_position(params, q[6:9], singular_tol)
+    for i in range(3):
+        if np.sin(q[2 * i + 1]) <= 0:
+            raise ValueError(f"limb {i + 1} is not on the elbow branch theta_{i + 1}2 in (0, pi): {q[2 * i + 1]:.4g} rad")
+    phi = np.asarray(_residual_jit(params, jnp.asarray(q)))
+    if np.max(np.abs(phi)) > tol:
+        raise ValueError(f"state is off the constraint manifold: max |phi| = {np.max(np.abs(phi)):.3g} m > {tol}")
+    A, _ = _matrices_jit(params, jnp.asarray(q), jnp.asarray(qd))
+    vres = np.max(np.abs(np.asarray(A) @ qd))
+    if vres > tol * (1 + np.max(np.abs(qd))):
+        raise ValueError(f"rates violate the velocity constraint A qd = 0: max |A qd| = {vres:.3g} m/s")
+
+
+# ---------------------------------------------------------------------------
+# Plant protocol.
+
+
+def dynamics(params: Params, state: Array, u: Array, d: Array) -> Array:
+    """State derivative (18,): U-K with C-joint friction and Baumgarte; torques u + d on θ_i1."""
+    q, qd = state[:9], state[9:]
+    qdd, _, _ = _uk(params, q, qd, u + d, friction=True, stabilize=True)
+    return jnp.concatenate([qd, qdd])
+
+
+def output(params: Params, state: Array):
+    """(θ1, θ̇1) = (q[[0, 2, 4]], q̇[[0, 2, 4]])."""
+    return state[0:6:2], state[9:15:2]
+
+
+def init_state(params: Params, y: Array, yd: Array) -> Array:
+    """Consistent state from θ1, θ̇1: FK → IK (elbow branch) → ``q̇ = T θ̇1``."""
+    y, yd = jnp.asarray(y), jnp.asarray(yd)
+    p = forward_kinematics(params, y)
+    _, theta2 = _elbow_angles(params, p)
+    q = _assemble(y, theta2, p)
+    return jnp.concatenate([q, passive_rate_map(params, q) @ yd])
+
+
+def project(params: Params, state: Array) -> Array:
+    """Newton projection of the passive coordinates/rates onto φ = 0, A q̇ = 0 (θ1, θ̇1 held)."""
+    q, qd = state[:9], state[9:]
+    qp, qdp = project_position_velocity(lambda x: constraint_residual(params, x), q, qd, held=ACTUATED, iters=2)
+    return state + params.projection * (jnp.concatenate([qp, qdp]) - state)
+
+
+def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
+    """Applied constraint forces (9,), residual φ (6,) and the friction in θ1 coordinates Tᵀ C (3,)."""
+    q, qd = state[:9], state[9:]
+    _, Qi, Qn = _uk(params, q, qd, u + d, friction=True, stabilize=True)
+    return {
+        "Qc_ideal": Qi,
+        "Qc_nonideal": Qn,
+        "residual": constraint_residual(params, q),
+        "f_nonideal_actuated": nonideal_force_actuated(params, q, qd),
+    }
+
+
+plant = Plant(
+    dynamics=dynamics, output=output, control_model=reduced_model, init_state=init_state,
+    extras=extras, project=project,
+)
