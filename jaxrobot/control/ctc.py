@@ -8,7 +8,11 @@ residual ``δ = M⁻¹ d`` leaves the steady error ``δ / K_p`` (no integral
 action, as in the seed's baseline). ``"s"`` in ``info`` is ``ė + K_d/2 · e``
 (a PD "surface" with the critically damped slope, for the phase-plane
 metrics); ``"d_hat"`` is zero. No ``sign`` appears; ``sign_eps`` is unused.
-Default gains: see ``registry.py``.
+Default gains for scenario U: ω = (34, 58, 58) rad/s for (z, α, β), the
+largest that keeps the peak leg force at ≈ 120 N (it grows like ω² from the
+initial error; (40, 60) gives 142 N); stable-stage max |e| ≈ (1.5, 1.2, 1.3)e-3,
+limited by ``δ/ω²`` (lumped δ ≈ 1 m/s² in z from the 10 % gravity mismatch).
+Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
 """
 from __future__ import annotations
 

@@ -25,7 +25,15 @@ inputs and K_f, φ_s, φ_d. No ``sign`` appears; ``sign_eps`` is unused.
 ``a = K_f/φ_s``, ``b = K_f/φ_d``, and the sampled loop
 ``s_{k+1} = (1 − a dt − b) s_k + b s_{k−1}`` is stable only for ``b < 1 − a dt/2``:
 keep ``φ_d`` larger than ``K_f`` (a sampled-data limit, not a gain sign, so
-:func:`validate` does not enforce it). Default gains: see ``registry.py``.
+:func:`validate` does not enforce it).
+
+Default gains for scenario U: λ = (100, 200, 200) /s, K_f = (20, 80, 80),
+a = K_f/φ_s = 200 /s, b = K_f/φ_d = 0.2. In the linear region the error is
+≈ δ/(a λ), so both rates sit at the shared 0.2/dt cap; K_f sets only the
+reaching speed (10 → 20 (z) halved the time to 1e-3, peak force 94 N);
+b = 0.05 vs 0.2 made no difference. Measured: stable-stage max |e| ≈
+(0.9, 1.0, 1.1)e-4, max |s| ≈ 0.02 on the stable stage.
+Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
 """
 from __future__ import annotations
 

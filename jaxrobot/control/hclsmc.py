@@ -18,8 +18,19 @@ control period (``I_{k+1} = I_k + dt e_k``) and starts at 0 (so
 the seed). No ``sign`` appears in this law, so ``sign_eps`` is accepted for a
 uniform factory signature and has no effect.
 
-Default gains for scenario U (3UPS/PU, see :mod:`jaxrobot.control.registry`)
-were chosen as documented in ``registry.py``.
+Default gains for scenario U (``registry.default_gains("hclsmc", "ups_pu")``):
+double surface pole ω = (30, 50, 50) rad/s for (z, α, β) — as for CTC the peak
+leg force (≈ 120 N budget) grows like ω² from the initial error; reaching slope
+k1·α = 200 /s (the 0.2/dt cap; 40 → 100 → 200 cut the stable error 4×);
+k1 = (4, 30, 30) above the lumped disturbance (≈ 1 m/s², 3–6 rad/s²);
+k2 = 1, β = 0.5, p = 1 (k2 = 5, β = 1 sped up reaching but raised the peak
+force to 546 N, because sinh grows fast at the initial |s| ≈ 2–4). Observer:
+L = 200 /s (50 → 200 cut the error 4×), c = k1o αo = 800 = 4L, k1o = (5, 20, 20);
+c = 1600 changed nothing. Measured on scenario U (stable-stage max |e|):
+≈ (1.9, 4.4, 4.3)e-5 without, (0.5, 1.3, 1.3)e-6 with the observer, peak leg
+force 121 N. Because sinh grows fast, keep ``R(s)/s · dt`` well below 1 over the
+range of |s| a run visits (the explicit sampled loop diverges otherwise).
+Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
 """
 from __future__ import annotations
 

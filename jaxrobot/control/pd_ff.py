@@ -9,7 +9,13 @@ effective inertia ``m`` gives the error poles ``−ω`` near the reference. The
 input matrix is taken at the measured pose (it maps the generalized force to
 the actuators that really exist there). ``"s"`` in ``info`` is
 ``ė + (2 K_p / K_d) e``, which is ``ė + ω e`` for the gains above;
-``"d_hat"`` is zero. ``sign_eps`` is unused. Default gains: see ``registry.py``.
+``"d_hat"`` is zero. ``sign_eps`` is unused.
+
+Default gains for scenario U: the CTC bandwidths ω = (34, 58, 58) rad/s with
+m = 0.9·diag M(home) = (5.72, 0.0344, 0.0339) (what the designer's model
+says); peak leg force 119 N, stable-stage max |e| ≈ (1.5, 1.2, 1.3)e-3 — the same
+as CTC here because M(y) hardly changes over the workspace used.
+Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
 """
 from __future__ import annotations
 

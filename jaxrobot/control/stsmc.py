@@ -13,7 +13,16 @@ second-order sliding mode (Levant 1993). A sufficient tuning for
 (``w_{k+1} = w_k − dt k_b sign(s_k)``), starting at 0. ``sign`` is exact for
 ``sign_eps=None`` (chattering of order ``k_b dt`` in ``w``, the
 sampled-data accuracy ``s = O(dt²)``), or ``tanh(s/ε)`` for tuning by gradient;
-``|s|^(1/2)`` uses the gradient-safe power. Default gains: see ``registry.py``.
+``|s|^(1/2)`` uses the gradient-safe power.
+
+Default gains for scenario U: λ = (50, 100, 100) /s, C = (5, 40, 40) (the
+estimated |δ̇| of the lumped disturbance) → k_a = 1.5√C, k_b = 1.1 C. C = (2, 20)
+lost z; C = (20, 100) converged faster (0.37 s vs 0.63 s to 1e-3) but tripled the
+input's total variation; λ = 100–200 changed the error little (it is set by the
+sampling, s = O(dt²)). Measured: stable-stage max |e| ≈ (0.9, 4.5, 4.3)e-7,
+peak leg force 43 N, residual switching visible as 80 % of the energy of u̇
+above 50 Hz (total variation ≈ 2× the smooth laws').
+Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
 """
 from __future__ import annotations
 
