@@ -31,11 +31,19 @@ How it is built (the seed's way, §2.2–3):
 (:func:`mass_matrix`, :func:`bias_force`, :func:`forward_dynamics`) evaluates the same
 sums with the Jacobian products written in closed form: both leg bodies' wrenches
 are carried to one equivalent force ``F_Bi`` at ``B_i`` (``J_kᵀ`` of a leg is "moment ×
-s / l plus projected force"), and the legs' mass matrix collapses to
-``Σ_i K_iᵀ (m2 I + μ_i P_i) K_i`` with ``K_i = ∂v_Bi/∂ẋ`` and
-``μ_i = (I1 + I2 + m1 e1² + m2 e2² − 2 m2 e2 l_i) / l_i²``. Everything is
-vectorised over the three legs (arrays ``(3 legs, 3 xyz)``), there is no autodiff and
+s / l plus projected force", see :func:`_generalized_force`), and the legs' mass
+matrix collapses to ``Σ_i K_iᵀ (m2 I + μ_i P_i) K_i`` with ``K_i = ∂v_Bi/∂ẋ`` and
+``μ_i = (I1 + I2 + m1 e1² + m2 e2² − 2 m2 e2 l_i) / l_i²``. There is no autodiff and
 no matrix inverse in the hot path (a closed-form 3×3 LDLᵀ solve).
+
+Performance notes (XLA:CPU, measured at vmap batch 8192, see
+``experiments/bench_dynamics_ups_pu.py``): the hot path is written in
+structure-of-arrays form — vectors as three components (:class:`_V`), leg
+quantities as three per-leg values (:class:`_Legs`, vectorised over legs in
+notation, unrolled when traced) — so that under ``vmap`` everything is an
+elementwise loop over contiguous (batch,) arrays; (3, 3)-array code with
+reductions and broadcasts ran 5× slower. Outputs are assembled with selects,
+not ``jnp.stack`` (:func:`_assemble`).
 
 Choices where MODELS.md is silent: a leg's angular velocity is taken
 perpendicular to the leg, ``ω_i = s_i × ṡ_i`` (its axial spin carries no energy since
@@ -154,10 +162,6 @@ class _V:
     def cross(a, b):
         return _V(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x)
 
-    def stack(a):
-        """(…, 3) array, xyz last."""
-        return jnp.stack([a.x, a.y, a.z], -1)
-
 
 class _Legs:
     """Three per-leg values with elementwise arithmetic, unrolled at trace time.
@@ -205,7 +209,7 @@ class _Legs:
         return a.v[0] + a.v[1] + a.v[2]
 
     def array(a):
-        return jnp.stack(a.v)
+        return _assemble(a.v)
 
 
 class _Zero:
@@ -236,6 +240,24 @@ class _Zero:
 _ZERO = _Zero()
 _COS_PHI_LEGS = _Legs(float(c) for c in _COS_PHI)
 _SIN_PHI_LEGS = _Legs(float(c) for c in _SIN_PHI)
+
+
+def _assemble(values, shape=None) -> Array:
+    """``jnp.stack(values).reshape(shape)`` for scalars, built from selects on an iota.
+
+    Why: when a large fused computation ends in a concatenate, XLA:CPU's fusion
+    emitters stop sharing common subexpressions between the concatenated
+    operands and the cost grows exponentially with the depth of the graph
+    (measured: 40× slower forward dynamics at batch 8192). A select chain keeps
+    the cost linear. Values are identical to ``jnp.stack``.
+    """
+    n = len(values)
+    j = jnp.arange(n)
+    out = values[-1]
+    for i in range(n - 2, -1, -1):
+        out = jnp.where(j == i, values[i], out)
+    out = jnp.broadcast_to(out, (n,))
+    return out if shape is None else out.reshape(shape)
 
 
 def _sum3(a) -> Array:
@@ -277,7 +299,7 @@ def _kin(params: Params, x: Array) -> _Kin:
     bx, by = params.r_b * cphi, params.r_b * sphi  # b_iz = 0
     r = _V(bx * cb, bx * (sa * sb) + by * ca, by * sa - bx * (ca * sb))
     L = _V(r.x - params.r_a * cphi, r.y - params.r_a * sphi, r.z + z)
-    # one rsqrt on the stacked squared lengths: a single fusion cut for XLA (see _solve_sym3)
+    # one rsqrt on the three squared lengths together: XLA materialises it once
     inv = jax.lax.rsqrt(L.dot(L).array())
     inv_l = _Legs(inv[i] for i in range(3))
     s = L * inv_l
@@ -301,7 +323,8 @@ def _jacobian_rows(k: _Kin) -> tuple[Array, Array, Array]:
 
 
 def _jacobian_matrix(k: _Kin) -> Array:
-    return jnp.stack([c.array() for c in _jacobian_rows(k)], -1)
+    Jz, Ja, Jb = _jacobian_rows(k)
+    return _assemble([v for i in range(3) for v in (Jz.v[i], Ja.v[i], Jb.v[i])], (3, 3))
 
 
 def leg_lengths(params: Params, x: Array) -> Array:
@@ -486,9 +509,7 @@ def _mass_entries(params: Params, k: _Kin):
 
 def _stack_sym(e) -> Array:
     m_zz, m_za, m_zb, m_aa, m_ab, m_bb = e
-    return jnp.stack([jnp.stack([m_zz, m_za, m_zb]),
-                      jnp.stack([m_za, m_aa, m_ab]),
-                      jnp.stack([m_zb, m_ab, m_bb])])
+    return _assemble([m_zz, m_za, m_zb, m_za, m_aa, m_ab, m_zb, m_ab, m_bb], (3, 3))
 
 
 def mass_matrix(params: Params, x: Array) -> Array:
@@ -562,11 +583,17 @@ def _generalized_force(params: Params, k: _Kin, xd: Array, xdd: Array | None):
 def bias_force(params: Params, x: Array, xd: Array) -> Array:
     """``C(x, ẋ) ẋ + G(x)`` (3,), without friction."""
     x, xd = _check_vec3("x", x), _check_vec3("xd", xd)
-    return -jnp.stack(_generalized_force(params, _kin(params, x), xd, None))
+    return -_assemble(_generalized_force(params, _kin(params, x), xd, None))
 
 
 def _solve_spd3(e, b):
-    """Solve ``M y = b`` for a 3×3 SPD M (upper-triangle entries e) by closed-form LDLᵀ."""
+    """Solve ``M y = b`` for a 3×3 SPD M (upper-triangle entries e) by closed-form LDLᵀ.
+
+    No pivoting is needed for SPD M. On CPU the divisions double as the points
+    where XLA materialises intermediate results; an adjugate (Cramer) solve with
+    a single reciprocal made XLA fuse the whole dynamics into one loop and ran
+    about 30× slower at batch 8192 (XLA:CPU has no multi-output fusion).
+    """
     m11, m12, m13, m22, m23, m33 = e
     b1, b2, b3 = b
     inv_d1 = 1.0 / m11
@@ -580,30 +607,7 @@ def _solve_spd3(e, b):
     x3 = y3 / d3
     x2 = y2 * inv_d2 - l32 * x3
     x1 = b1 * inv_d1 - l21 * x2 - l31 * x3
-    return jnp.stack([x1, x2, x3])
-
-
-def _solve_sym3(e, b):
-    """Solve ``M y = b`` for a symmetric 3×3 M (upper-triangle entries e) by the adjugate.
-
-    Each output has its own single-use division: on CPU an expensive op with
-    several users is a fusion boundary and XLA would then recompute the whole
-    dynamics in front of it; this way the solve fuses with everything before it.
-    """
-    a11, a12, a13, a22, a23, a33 = e
-    b1, b2, b3 = b
-    c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
-    c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
-    det = a11 * c11 + a12 * c12 + a13 * c13
-    return jnp.stack([(c11 * b1 + c12 * b2 + c13 * b3) / det,
-                      (c12 * b1 + c22 * b2 + c23 * b3) / det,
-                      (c13 * b1 + c23 * b2 + c33 * b3) / det])
-
-
-def _d_or_zero(d, like):
-    if d is None:
-        return jnp.zeros_like(like)
-    return _check_vec3("d", d)
+    return _assemble([x1, x2, x3])
 
 
 def forward_dynamics(params: Params, x: Array, xd: Array, tau: Array, d: Array | None = None) -> Array:
@@ -617,7 +621,7 @@ def forward_dynamics(params: Params, x: Array, xd: Array, tau: Array, d: Array |
     if d is not None:
         d = _check_vec3("d", d)
         rhs = [rhs[0] + d[0], rhs[1] + d[1], rhs[2] + d[2]]
-    return _solve_sym3(_mass_entries(params, k), rhs)
+    return _solve_spd3(_mass_entries(params, k), rhs)
 
 
 def inverse_dynamics(params: Params, x: Array, xd: Array, xdd: Array, d: Array | None = None) -> Array:
@@ -625,7 +629,7 @@ def inverse_dynamics(params: Params, x: Array, xd: Array, xdd: Array, d: Array |
     x, xd, xdd = _check_vec3("x", x), _check_vec3("xd", xd), _check_vec3("xdd", xdd)
     k = _kin(params, x)
     J = _jacobian_matrix(k)
-    F = -jnp.stack(_generalized_force(params, k, xd, xdd))
+    F = -_assemble(_generalized_force(params, k, xd, xdd))
     if d is not None:
         F = F - _check_vec3("d", d)
     return jnp.linalg.solve(J.T, F) + params.leg_friction * (J @ xd)
@@ -709,7 +713,7 @@ def control_model(params: Params, y: Array, yd: Array) -> ControlModel:
     y, yd = _check_vec3("y", y), _check_vec3("yd", yd)
     k = _kin(params, y)
     J = _jacobian_matrix(k)
-    h = -jnp.stack(_generalized_force(params, k, yd, None))
+    h = -_assemble(_generalized_force(params, k, yd, None))
     h = h + J.T @ (params.leg_friction * (J @ yd))
     return ControlModel(M=_stack_sym(_mass_entries(params, k)), h=h, B=J.T)
 
