@@ -74,12 +74,11 @@ def _worker(precision: str, batches: list[int], repeats: int) -> dict:
               f"-> {b / med:.3g} evals/s (best {b / mn:.3g})", flush=True)
     # what the compiled program looks like at the largest batch
     b = max(batches)
-    t0 = time.perf_counter()
-    compiled = batched.lower(params, X[:b], XD[:b], TAU[:b]).compile()
+    compiled = batched.lower(params, X[:b], XD[:b], TAU[:b]).compile()  # cached: no new compile
     hlo = compiled.as_text()
     entry = hlo[hlo.index("ENTRY"):]
     ops = collections.Counter(re.findall(r"= \S+ ([a-z][\w-]*)\(", hlo))
-    out["hlo"] = {"compile_s": time.perf_counter() - t0, "fusions": entry.count(" fusion("),
+    out["hlo"] = {"batch": b, "fusions": entry.count(" fusion("),
                   "ops_in_all_computations": dict(ops.most_common(12))}
     return out
 
