@@ -93,6 +93,7 @@ ACC_UNITS = ("m/s²", "rad/s²", "rad/s²")
 FORCE_UNITS = ("N", "N·m", "N·m")
 COLORS = dict(hclsmc_observer="tab:blue", hclsmc="tab:cyan", ctc="tab:red", pd_ff="tab:orange",
               fsmc="tab:green", stsmc="tab:purple")
+STYLES = dict(pd_ff="--")  # pd_ff and ctc nearly coincide here: keep both visible
 
 # What seed 000 reports (section 5); its tables and figures were lost, these are the numbers in its text.
 SEED_REPORTED = dict(
@@ -217,6 +218,10 @@ def _t(x):
     return "never" if x is None else f"{x:.3f}"
 
 
+def _within(x):
+    return "never stays in the band" if x is None else f"within {x:.3f} s"
+
+
 def _seed_column(name: str) -> str:
     r = SEED_REPORTED
     if name in ("hclsmc_observer", "hclsmc"):
@@ -280,7 +285,7 @@ def seed_table(results: dict) -> str:
         m = results["hclsmc_observer"]
         rel = " ".join(_e(v) for v in m["observer_stable_error_relative"])
         rows.append(f"| observer tracks the disturbance | within {r['observer_tracking_s']} s, error ~"
-                    f"{r['observer_error']:.0e} | within {_t(m['observer_convergence_time'])} s "
+                    f"{r['observer_error']:.0e} | {_within(m['observer_convergence_time'])} "
                     f"(5 % band); stable error {' '.join(_e(v) for v in m['observer_stable_error'])} "
                     f"N, N·m, N·m (relative {rel}) |")
     for n, key in (("hclsmc_observer", "hclsmc"), ("hclsmc", "hclsmc"), ("fsmc", "fsmc"), ("stsmc", "stsmc")):
@@ -311,7 +316,7 @@ def write_tables(out_dir: str, clean: dict, noisy: dict | None, noise_info: dict
                   "Accuracy ranking with noise: " + " < ".join(f"`{n}`" for n in _ranking(noisy))]
         if "hclsmc_observer" in noisy:
             m = noisy["hclsmc_observer"]
-            parts += ["", f"Observer with noise: within {_t(m['observer_convergence_time'])} s (5 % band), stable "
+            parts += ["", f"Observer with noise: {_within(m['observer_convergence_time'])} (5 % band), stable "
                       f"error {' '.join(_e(v) for v in m['observer_stable_error'])} N, N·m, N·m (relative "
                       f"{' '.join(_e(v) for v in m['observer_stable_error_relative'])})."]
     text = "\n".join(parts) + "\n"
@@ -361,7 +366,7 @@ def fig_reference(trajs: dict, path: str, title: str) -> None:
             ax = axes[i, j]
             ax.plot(t[mask], any_traj.ref.y[mask, i], "k--", lw=2.0, label="reference $y_d$")
             for name, tr in trajs.items():
-                ax.plot(t[mask], tr.y[mask, i], color=COLORS.get(name), lw=1.0, label=name)
+                ax.plot(t[mask], tr.y[mask, i], color=COLORS.get(name), lw=1.0, ls=STYLES.get(name, "-"), label=name)
             ax.set_ylabel(f"{COORDS[i]} [{POS_UNITS[i]}]")
             ax.grid(alpha=0.3)
         axes[i, 1].set_title("first 0.5 s" if i == 0 else "")
@@ -402,7 +407,7 @@ def fig_errors_all(trajs: dict, path: str, title: str) -> None:
     fig, ax = plt.subplots(figsize=(9, 4.5))
     for name, tr in trajs.items():
         ax.semilogy(tr.t, np.maximum(np.max(np.abs(tr.error), axis=1), 1e-12), color=COLORS.get(name), lw=0.9,
-                    label=name)
+                    ls=STYLES.get(name, "-"), label=name)
     ax.axhline(CONVERGENCE_BAND, color="k", ls=":", lw=1.0, label="band 1e-4")
     ax.set_ylim(1e-10, 1e-1)
     ax.set_xlabel("t [s]")
