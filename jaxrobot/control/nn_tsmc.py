@@ -82,7 +82,7 @@ class NNTSMCGains(NamedTuple):
     centres: Array  # (n_c, 2n) RBF centres in normalised input units
     widths: Array  # (n_c,) RBF widths in normalised input units
     in_scale: Array  # (2n,) input x = (y, ẏ) / in_scale (or (e, ė) / in_scale)
-    w0: Optional[Array] = None  # (n_c, n) Ŵ(0); None means zeros
+    w0: Optional[Array] = None  # (n_c, n) Ŵ(0) (make_gains gives zeros); None also means zeros
 
 
 class NNTSMCState(NamedTuple):
@@ -98,7 +98,7 @@ def make_gains(
     sigma=0.01,
     gamma_k=1.0,
     k0=0.5,
-    counts=(1, 1, 1, 5, 5, 5),
+    counts=None,
     lo=-1.0,
     hi=1.0,
     width=1.0,
@@ -107,10 +107,12 @@ def make_gains(
 ) -> NNTSMCGains:
     """Gains with a grid of RBF centres over ``[lo, hi]`` (normalised units).
 
-    ``counts`` (static, one per input, length 2n) is the grid; ``width`` is in
-    units of the grid spacing (see :func:`rbf.grid`). Scalars broadcast.
+    ``counts`` (static, one per input, length 2n; default one centre per
+    position input and 5 per rate input) is the grid; ``width`` is in units of
+    the grid spacing (see :func:`rbf.grid`). Scalars broadcast.
     """
     n_in = 2 * n
+    counts = (1,) * n + (5,) * n if counts is None else tuple(counts)
     lo_v, hi_v = np.broadcast_to(np.asarray(lo, float), (n_in,)), np.broadcast_to(np.asarray(hi, float), (n_in,))
     net = rbf.grid(lo_v, hi_v, counts, n_out=n, width=width)
     vec = lambda v: jnp.broadcast_to(jnp.asarray(v, float), (n,))
@@ -118,13 +120,25 @@ def make_gains(
         gamma=vec(gamma), ratio=jnp.asarray(ratio, float), gamma_w=jnp.asarray(gamma_w, float),
         sigma=jnp.asarray(sigma, float), gamma_k=jnp.asarray(gamma_k, float), k0=vec(k0),
         centres=net.c, widths=net.b, in_scale=jnp.broadcast_to(jnp.asarray(in_scale, float), (n_in,)),
-        w0=None if w0 is None else jnp.asarray(w0, float),
+        w0=jnp.zeros((net.c.shape[0], n)) if w0 is None else jnp.asarray(w0, float),
     )
 
 
 def default_gains() -> NNTSMCGains:
-    """Hand-tuned gains for the 3-RRC, scenario R (see module docstring)."""
-    return make_gains(n=3)
+    """Hand-tuned gains for the 3-RRC, scenario R (see "Tuning" in the module docstring)."""
+    return make_gains(n=3, gamma=10.0, ratio=21.0 / 19.0, gamma_w=5e4, sigma=2e-5, gamma_k=10.0, k0=4.0,
+                      counts=(1, 1, 1, 5, 5, 5), width=1.0, in_scale=(1.0, 1.0, 1.0, 0.7, 0.45, 0.45))
+
+
+def ntsmc_default_gains() -> NNTSMCGains:
+    """Scenario-R gains for plain NTSMC: K̂ = 8 rad/s² > |M⁻¹ Tᵀ C| ≈ 5 rad/s² (no network to help)."""
+    return default_gains()._replace(k0=jnp.full((3,), 8.0))
+
+
+def generic_gains(n: int = 3) -> NNTSMCGains:
+    """Gains for unit-mass double integrators (the linear test plant), same design rules."""
+    return make_gains(n=n, gamma=10.0, ratio=21.0 / 19.0, gamma_w=1e6, sigma=1e-6, gamma_k=10.0, k0=2.0,
+                      width=1.0, in_scale=1.0)
 
 
 def _net_input(gains: NNTSMCGains, obs: Observation, inputs: str) -> Array:

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from jaxrobot.control import ctc as ctc_lib
 from jaxrobot.control import fsmc as fsmc_lib
 from jaxrobot.control import hclsmc as hclsmc_lib
+from jaxrobot.control import nn_tsmc as nn_tsmc_lib
 from jaxrobot.control import pd_ff as pd_ff_lib
 from jaxrobot.control import stsmc as stsmc_lib
 from jaxrobot.control.base import Controller
@@ -285,6 +286,39 @@ CONTROLLERS: dict[str, Entry] = {
         description="super-twisting sliding-mode control",
     ),
 }
+
+
+# --------------------------------------------------------------------------
+# 3-RRC (scenario R) entries: NN-TSMC and NTSMC (seed 001), and a CTC baseline.
+# How the NN-TSMC defaults were chosen: see the "Tuning" notes in nn_tsmc.py.
+
+
+def _ctc_rrc():
+    # ω = 20 rad/s: M_r ≈ 0.16 kg·m², the unknown friction ≈ 0.6 N·m ≈ 4 rad/s²
+    # leaves ≈ 4/ω² ≈ 0.01 rad (measured 0.012 rad in the stable stage).
+    return ctc_design(20.0)
+
+
+# the RBF centres live in normalised input units and the initial weights are
+# signed: generous intervals keep the tuner's sigmoid map centred on them
+_NN_TSMC_CONSTRAINTS = _all_positive(nn_tsmc_lib.NNTSMCGains, ratio=interval(1.0, 2.0),
+                                     centres=interval(-3.0, 3.0), w0=interval(-100.0, 100.0))
+
+CONTROLLERS["nn_tsmc"] = Entry(
+    factory=lambda sign_eps=None: nn_tsmc_lib.nn_tsmc(sign_eps=sign_eps),
+    gains_type=nn_tsmc_lib.NNTSMCGains,
+    defaults={"rrc": nn_tsmc_lib.default_gains, "generic": nn_tsmc_lib.generic_gains},
+    constraints=_NN_TSMC_CONSTRAINTS,
+    description="RBF-network nonsingular terminal SMC, adaptive weights and switching gain (seed 001)",
+)
+CONTROLLERS["ntsmc"] = Entry(
+    factory=lambda sign_eps=None: nn_tsmc_lib.ntsmc(sign_eps=sign_eps),
+    gains_type=nn_tsmc_lib.NNTSMCGains,
+    defaults={"rrc": nn_tsmc_lib.ntsmc_default_gains, "generic": nn_tsmc_lib.generic_gains},
+    constraints=_NN_TSMC_CONSTRAINTS,
+    description="nonsingular terminal SMC, fixed switching gain K̂(0), no network",
+)
+CONTROLLERS["ctc"] = CONTROLLERS["ctc"]._replace(defaults={**CONTROLLERS["ctc"].defaults, "rrc": _ctc_rrc})
 
 
 def register(name: str, entry: Entry, overwrite: bool = False) -> None:
