@@ -8,7 +8,7 @@ import pytest
 
 from jaxrobot.robots import linear
 from jaxrobot.scenarios import harmonic_disturbance, sinusoid_reference
-from jaxrobot.sim import SimConfig, check_simulation, rk4_step, simulate
+from jaxrobot.sim import SimConfig, check_simulation, rk4_step, rk4_step_rolled, simulate
 from pdutil import PD, PDGains, zero_reference
 
 
@@ -30,7 +30,8 @@ def test_rk4_is_fourth_order():
     assert 3.8 < slope < 4.3, slope
 
 
-def test_rk4_order_through_simulate():
+@pytest.mark.parametrize("unroll", [False, True])
+def test_rk4_order_through_simulate(unroll):
     # The same through the simulator's sub-steps (controller output zero).
     params = linear.default_params(n=1, mass=1.0, stiffness=4.0)
     x0 = jnp.array([1.0, 0.0])
@@ -38,11 +39,17 @@ def test_rk4_order_through_simulate():
     errs = []
     subs = [2, 4, 8]
     for s in subs:
-        cfg = SimConfig(dt=0.2, substeps=s, horizon=2.0)
+        cfg = SimConfig(dt=0.2, substeps=s, horizon=2.0, unroll_rk4=unroll)
         tr = simulate(linear.plant, PD, gains, params, params, x0, ZERO, None, cfg)
         errs.append(abs(float(tr.final_state[0]) - np.cos(2.0 * 2.0)))
     slope = np.polyfit(np.log(0.2 / np.array(subs)), np.log(errs), 1)[0]
     assert 3.7 < slope < 4.3, slope
+
+
+def test_rolled_and_unrolled_rk4_agree():
+    f = lambda t, x: jnp.array([x[1], -4.0 * x[0] + jnp.sin(3.0 * t)])
+    x = jnp.array([0.3, -0.2])
+    np.testing.assert_allclose(rk4_step_rolled(f, x, 0.7, 0.05), rk4_step(f, x, 0.7, 0.05), rtol=1e-15, atol=1e-16)
 
 
 def test_pd_matches_exact_zero_order_hold_solution():
