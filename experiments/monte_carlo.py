@@ -44,7 +44,10 @@ count. Several processes (one per host, or several on one host)::
         --coordinator localhost:12355
 
 calls ``jax.distributed.initialize`` (CPU collectives: gloo) and shards over the
-devices of all processes; process 0 writes the results.
+devices of all processes; every process gets the full results
+(``process_allgather``), process 0 writes them. ``--resume`` in a multi-process
+run needs the results folder on a filesystem that all processes see (each
+process decides from it which chunks to skip).
 
 Default horizon and cost: see :data:`ROBOT_DEFAULTS` and the README's
 measured figures; ``--horizon`` shortens the run.
@@ -63,10 +66,16 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 # Per robot: nominal sampler settings and the actuator limit used for "saturated".
-# Horizons are the scenarios' own (4 s and 5 s).
+# Horizons are the scenarios' own (4 s and 5 s). The seeds give no actuator
+# ratings; the limits are ASSUMED: 3UPS/PU 150 N per leg = 1.25 × the 120 N
+# peak-force budget the default gains were designed under
+# (jaxrobot.control.registry.UPS_PU_NOTES; static holding force ≈ 21 N);
+# 3-RRC 40 N·m per joint (the default laws' RMS torque is ≈ 3.3 N·m, their
+# initial peaks 8–36 N·m). "saturated" is re-derived from the stored peak force,
+# so ``--resume --u-limit X`` re-summarises a finished run without recomputing.
 ROBOT_DEFAULTS = {
-    "ups_pu": dict(initial_error=0.01, noise_y=1e-4, noise_yd=1e-3, u_limit=500.0),
-    "rrc": dict(initial_error=0.005, noise_y=1e-4, noise_yd=1e-3, u_limit=20.0),
+    "ups_pu": dict(initial_error=0.01, noise_y=1e-4, noise_yd=1e-3, u_limit=150.0),
+    "rrc": dict(initial_error=0.005, noise_y=1e-4, noise_yd=1e-3, u_limit=40.0),
 }
 UNITS = {"ups_pu": ("m", "rad", "rad"), "rrc": ("rad", "rad", "rad")}
 FORCE_UNIT = {"ups_pu": "N", "rrc": "N·m"}
@@ -96,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="skip chunks already saved under OUT/chunks")
     p.add_argument("--out", default=None, help="output folder (default results/monte_carlo/<robot>)")
     p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
+    p.add_argument("--host-devices", default="auto",
+                   help="CPU devices to split this process's CPU into (XLA_FLAGS "
+                        "--xla_force_host_platform_device_count): 'auto' = cores / processes, 'none' = leave "
+                        "XLA_FLAGS alone, or a number. Only affects the CPU platform; set before JAX starts")
     p.add_argument("--coordinator", default=None, help="host:port of process 0 (multi-process runs)")
     p.add_argument("--num-processes", type=int, default=1)
     p.add_argument("--process-id", type=int, default=0)
@@ -265,12 +278,13 @@ def plot_bands(results: dict, t_env: np.ndarray, path: str, robot: str) -> None:
         b = mc.error_bands(m) + 1e-12  # (3, T, n): p5, p50, p95
         for i, ax in enumerate(axes):
             c = colors[j % len(colors)]
-            ax.fill_between(t_env, b[0, :, i], b[2, :, i], color=c, alpha=0.2, lw=0)
+            ax.fill_between(t_env, b[0, :, i], b[2, :, i], color=c, alpha=0.12, lw=0)
             ax.semilogy(t_env, b[1, :, i], color=c, label=label)
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"|e{i + 1}| [{units[i]}]")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_title(f"{robot}: median and p5–p95 of max |e_i| over {t_env[1] - t_env[0]:.3g} s windows")
+    window = t_env[1] - t_env[0] if len(t_env) > 1 else float("nan")
+    axes[0].set_title(f"{robot}: median and p5–p95 of max |e_i| over {window:.3g} s windows")
     axes[0].legend(fontsize=7, loc="upper right", ncol=2)
     axes[-1].set_xlabel("time [s]")
     fig.tight_layout()
@@ -282,7 +296,7 @@ def plot_scatter(results: dict, path: str, robot: str) -> None:
     from jaxrobot import montecarlo as mc
 
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = plt.subplots(figsize=(8, 4))
     for label, m in results.items():
         ok = np.asarray(mc.valid_mask(m))
         ax.scatter(100 * (np.asarray(m.mass_scale)[ok] - 1), np.asarray(m.stable_error_max)[ok], s=3,
@@ -296,7 +310,7 @@ def plot_scatter(results: dict, path: str, robot: str) -> None:
     ax.set_ylabel(f"stable-stage error [{' | '.join(sorted(set(UNITS[robot])))}]")
     ax.set_title(f"{robot}: stable-stage error vs inertia mismatch (× = diverged)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, markerscale=3)
+    ax.legend(fontsize=7, markerscale=3, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -343,8 +357,23 @@ def _entries(args) -> list[dict]:
     return entries
 
 
+def force_host_devices(spec: str, num_processes: int = 1) -> Optional[int]:
+    """Split the CPU into several JAX devices (so that the sharded sample axis uses every
+    core; one CPU device runs its vmapped scan on about one core). Must run before the
+    JAX backend starts; does nothing if XLA_FLAGS already forces a count or spec is 'none'."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if spec == "none" or "xla_force_host_platform_device_count" in flags:
+        return None
+    n = max(1, (os.cpu_count() or 1) // max(1, num_processes)) if spec == "auto" else int(spec)
+    if n < 1:
+        raise ValueError(f"--host-devices must be >= 1, 'auto' or 'none', got {spec!r}")
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    return n
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    force_host_devices(args.host_devices, args.num_processes)
     import jax
 
     if args.num_processes > 1:
@@ -392,6 +421,7 @@ def main(argv=None) -> int:
         u_limit=u_limit, u_limit_unit=FORCE_UNIT[args.robot], n_time=args.n_time,
         stable_stage="t >= T/2", precision="float32" if args.float32 else "float64",
         devices=n_dev, platform=jax.devices()[0].platform, processes=jax.process_count(),
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
         command=" ".join(["python -m experiments.monte_carlo"] + (sys.argv[1:] if argv is None else list(argv))),
     )
     log(f"Monte Carlo on {args.robot}: {args.samples} samples × {len(entries)} controllers, chunk {chunk} "
@@ -405,11 +435,15 @@ def main(argv=None) -> int:
     for e in entries:
         desc = dict(config, controller=e["controller"], gains={k: np.asarray(v).tolist()
                                                                for k, v in e["gains"]._asdict().items()})
-        desc.pop("command")
-        desc.pop("processes")
+        # Neither how the run is launched nor the actuator limit change a chunk's numbers
+        # ("saturated" is re-derived from the stored peak force below), so a resumed run
+        # may change them: --resume --u-limit X re-summarises without recomputing.
+        for k in ("command", "processes", "u_limit", "xla_flags"):
+            desc.pop(k)
         folder = os.path.join(out, "chunks", e["label"].replace(" ", "_").replace("(", "").replace(")", ""))
         m, info = run_controller(e["label"], e["problem"], cfg, e["gains"], samples, args.chunk, mesh, folder,
                                  run_hash_of(desc), args.resume, log=log, write=main_process)
+        m = m._replace(saturated=np.asarray(m.peak_force) > u_limit)
         results[e["label"]] = m
         s = mc.summarize(m)
         summaries[e["label"]] = dict(controller=e["controller"], gains_source=e["source"],
