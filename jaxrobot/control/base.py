@@ -114,3 +114,20 @@ def check_shapes(gains: Any, shapes: dict[str, tuple]) -> None:
         got = np.shape(getattr(gains, name))
         if got != tuple(shape):
             raise ValueError(f"gain {name!r} must have shape {tuple(shape)}, got {got}")
+
+
+def check_vector_gains(gains: Any) -> None:
+    """All gains positive vectors (n,) of one length (that of the first field); ``ValueError`` otherwise."""
+    first = gains._fields[0]
+    shape = np.shape(getattr(gains, first))
+    if len(shape) != 1:
+        raise ValueError(f"gain {first!r} must be a vector (n,), got shape {shape}")
+    check_positive(gains, shape=shape)
+
+
+def check_gain_length(gains: Any, y: Array) -> None:
+    """At trace time: the per-coordinate gains must match the plant's n coordinates."""
+    first = gains._fields[0]
+    if np.shape(getattr(gains, first)) != np.shape(y):
+        raise ValueError(f"gain {first!r} has shape {np.shape(getattr(gains, first))}, "
+                         f"the plant has n={np.shape(y)[0]} coordinates")

@@ -19,9 +19,8 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 
-from jaxrobot.control.base import Controller, check_positive
+from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
 
 Array = Any
 
@@ -33,10 +32,7 @@ class CTCGains(NamedTuple):
 
 def validate(gains: CTCGains) -> None:
     """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
-    shape = np.shape(gains.kp)
-    if len(shape) != 1:
-        raise ValueError(f"gain 'kp' must be a vector (n,), got shape {shape}")
-    check_positive(gains, shape=shape)
+    check_vector_gains(gains)
 
 
 def ctc(sign_eps: float | None = None) -> Controller:
@@ -44,8 +40,7 @@ def ctc(sign_eps: float | None = None) -> Controller:
 
     def init(gains, obs, model_fn):
         del model_fn
-        if np.shape(gains.kp) != obs.y.shape:
-            raise ValueError(f"gain 'kp' has shape {np.shape(gains.kp)}, the plant has n={obs.y.shape[0]} coordinates")
+        check_gain_length(gains, obs.y)
         return ()
 
     def step(gains, state, obs, model_fn, dt):

@@ -42,7 +42,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrobot.control.base import Controller, check_positive
+from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
 
 Array = Any
 
@@ -65,10 +65,7 @@ class FSMCState(NamedTuple):
 
 def validate(gains: FSMCGains) -> None:
     """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
-    shape = np.shape(gains.lam)
-    if len(shape) != 1:
-        raise ValueError(f"gain 'lam' must be a vector (n,), got shape {shape}")
-    check_positive(gains, shape=shape)
+    check_vector_gains(gains)
 
 
 def memberships(x: Array) -> Array:
@@ -89,8 +86,7 @@ def fsmc(sign_eps: float | None = None) -> Controller:
 
     def init(gains, obs, model_fn):
         del model_fn
-        if np.shape(gains.lam) != obs.y.shape:
-            raise ValueError(f"gain 'lam' has shape {np.shape(gains.lam)}, the plant has n={obs.y.shape[0]} coordinates")
+        check_gain_length(gains, obs.y)
         return FSMCState(s_prev=jnp.zeros_like(obs.y), active=jnp.zeros((), obs.y.dtype))
 
     def step(gains, state: FSMCState, obs, model_fn, dt):

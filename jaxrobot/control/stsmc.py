@@ -29,9 +29,8 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 
-from jaxrobot.control.base import Controller, abs_pow, check_positive, sign
+from jaxrobot.control.base import Controller, abs_pow, check_gain_length, check_vector_gains, sign
 
 Array = Any
 
@@ -48,17 +47,13 @@ class STSMCState(NamedTuple):
 
 def validate(gains: STSMCGains) -> None:
     """Raise ``ValueError`` naming a non-finite, non-positive or mis-shaped gain."""
-    shape = np.shape(gains.lam)
-    if len(shape) != 1:
-        raise ValueError(f"gain 'lam' must be a vector (n,), got shape {shape}")
-    check_positive(gains, shape=shape)
+    check_vector_gains(gains)
 
 
 def stsmc(sign_eps: float | None = None) -> Controller:
     def init(gains, obs, model_fn):
         del model_fn
-        if np.shape(gains.lam) != obs.y.shape:
-            raise ValueError(f"gain 'lam' has shape {np.shape(gains.lam)}, the plant has n={obs.y.shape[0]} coordinates")
+        check_gain_length(gains, obs.y)
         return STSMCState(w=jnp.zeros_like(obs.y))
 
     def step(gains, state: STSMCState, obs, model_fn, dt):
