@@ -74,13 +74,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument("--out", default=None, help="output folder (default results/tuning/<robot>-<controller>)")
     p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
+    p.add_argument("--cache-dir", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxrobot", "xla"),
+                   help="persistent XLA compilation cache (a resumed or repeated run skips compiling); '' disables")
     return p
+
+
+def enable_compilation_cache(path: str) -> None:
+    """Compiling a closed-loop gradient takes minutes on a small CPU: keep the result on disk."""
+    if path:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache(args.cache_dir)
     weights = parse_weights(args.weights)
     if args.batch < 1 or args.eval_batch < 1:
         raise ValueError("--batch and --eval-batch must be >= 1")
