@@ -237,7 +237,11 @@ def table2(results: dict, horizon: float) -> str:
     def row(label, seed, cells):
         rows.append(f"| {label} | {seed} | " + " | ".join(cells) + " |")
 
-    row("sign", "exact (paper's law)", [results[n]["sign"].replace(", eps = ", " ε=").replace("none (no sign in the law)", "none") for n in names])
+    def sign_label(m):
+        return "none" if m["sign_eps"] is None and m["sign"].startswith("none") else (
+            "exact sign(s)" if m["sign_eps"] is None else f"tanh(s/ε), ε = {m['sign_eps']:g}")
+
+    row("sign", "sign(s)", [sign_label(results[n]) for n in names])
     row("max \\|τ_i\\| [N·m], whole run", "lost", [_vec(results[n]["max_torque"], "{:.1f}") for n in names])
     row(f"max \\|τ_i\\| [N·m], t ≥ {REACHING_END:g} s", "—", [_vec(results[n]["max_torque_after_reaching"], "{:.1f}") for n in names])
     row("stable max \\|e_i\\| θ11, θ21, θ31 [rad]", "1e-2 order", [_vec(results[n]["stable_max_error"]) for n in names])
