@@ -65,7 +65,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.ups_pu_comparison import _e, _f, _gains_dict, _l, _np, _plt, _write_json
+from experiments.common import json_float as _f, json_list as _l, pyplot as _plt, sci as _e
+from experiments.common import to_numpy as _np, write_json as _write_json
+from tuning.transforms import gains_to_json as _gains_dict
 from jaxrobot import metrics as M
 from jaxrobot.control import registry
 from jaxrobot.scenarios import scenario_r

@@ -61,7 +61,6 @@ the noisy position at the control rate: ``η_ẏ,k = (η_y,k − η_y,k−1) / d
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import time
@@ -70,11 +69,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.common import json_float as _f, json_list as _l, pyplot as _plt, sci as _e
+from experiments.common import to_numpy as _np, write_json as _write_json
 from jaxrobot import metrics as M
 from jaxrobot.control import registry
 from jaxrobot.robots import ups_pu
 from jaxrobot.scenarios import scenario_u
 from jaxrobot.sim import check_simulation, simulate
+from tuning.transforms import gains_to_json as _gains_dict
 
 ROBOT = "ups_pu"
 CONTROLLERS = ("hclsmc_observer", "hclsmc", "ctc", "pd_ff", "fsmc", "stsmc")
@@ -154,16 +156,6 @@ def make_simulator(scenario, name: str):
     return controller, jax.jit(sim)
 
 
-def _f(x):
-    """JSON-safe float (inf/nan -> None)."""
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _l(x):
-    return [_f(v) for v in np.ravel(np.asarray(x))]
-
-
 def controller_metrics(traj, D_true=None) -> dict:
     """The metrics of one run (plain Python numbers; ``None`` = never / not finite)."""
     t, e, u = traj.t, traj.error, traj.u
@@ -200,18 +192,8 @@ def observer_metrics(t, d_hat, D_true) -> dict:
     )
 
 
-def _gains_dict(gains) -> dict:
-    return {k: np.asarray(v).tolist() for k, v in gains._asdict().items()}
-
-
 # --------------------------------------------------------------------------
 # Tables.
-
-
-def _e(x, digits=1):
-    if x is None:
-        return "never"
-    return f"{x:.{digits}e}"
 
 
 def _t(x):
@@ -325,28 +307,8 @@ def write_tables(out_dir: str, clean: dict, noisy: dict | None, noise_info: dict
     return text
 
 
-def _write_json(path: str, data: dict) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, allow_nan=False)
-    os.replace(tmp, path)
-
-
 # --------------------------------------------------------------------------
 # Figures.
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _np(traj):
-    return jax.tree_util.tree_map(np.asarray, traj)
 
 
 def _grid(n: int):

@@ -16,7 +16,6 @@ import sys
 import time
 
 import jax
-import numpy as np
 
 from jaxrobot.scenarios import SamplerConfig
 from tuning import objective, problem as P, report, trainer, transforms
@@ -67,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train-horizon", type=float, default=None,
                    help="truncated training horizon [s] (evaluation keeps the full horizon)")
     p.add_argument("--mismatch", type=float, default=0.1, help="true inertia × U(1±m) in the batches")
-    p.add_argument("--sign-eps", type=float, default=0.01, help="tanh(s/eps) smoothing of sign; 0 = exact")
+    p.add_argument("--sign-eps", type=float, default=1e-3, help="tanh(s/eps) smoothing of sign; 0 = exact")
     p.add_argument("--remat", default="segment", choices=["none", "step", "segment"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint-every", type=int, default=5)

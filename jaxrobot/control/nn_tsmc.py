@@ -295,7 +295,7 @@ def _validate(gains: NNTSMCGains, use_network: bool, adapt_gain: bool) -> None:
     if sigma.shape != () or not np.isfinite(sigma) or sigma < 0:
         raise ValueError(f"gain 'sigma' must be a finite scalar >= 0, got {sigma}")
     check_positive(gains, ("in_scale",), shape=(2 * n,))
-    c, b = np.asarray(gains.centres), np.asarray(gains.widths)
+    c = np.asarray(gains.centres)
     if c.ndim != 2 or c.shape[1] != 2 * n:
         raise ValueError(f"gain 'centres' must have shape (n_c, {2 * n}), got {c.shape}")
     if not np.all(np.isfinite(c)):

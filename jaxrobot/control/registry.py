@@ -24,7 +24,7 @@ See :data:`UPS_PU_NOTES` (kept next to the numbers so they stay in sync).
 """
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax.numpy as jnp
 
