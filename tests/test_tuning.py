@@ -123,3 +123,18 @@ def test_invalid_configuration_raises():
 
     with pytest.raises(ValueError, match="unknown robot 'hexapod'"):
         named_problem("hexapod", "ctc")
+
+
+def test_returns_the_best_iterate_not_a_worse_last_one():
+    # A learning rate far too large makes later iterates worse; the run must hand
+    # back the best parameters it evaluated, whose loss is the minimum of the history.
+    prob, batch = _problem(horizon=2.0), _batch()
+    weights = objective.LossWeights(ise=1.0, stable=0.0, effort=0.01)
+    cfg = trainer.TrainConfig(iterations=12, learning_rate=3.0, clip_norm=100.0, normalise=False)
+    gains, state, _ = trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False)
+    loss = trainer.make_loss(prob, weights, cfg)
+    theta = {"kp": jnp.log(gains.kp / prob.base_gains.kp), "kd": jnp.log(gains.kd / prob.base_gains.kd)}
+    value = float(loss(theta, batch, None)[0])
+    assert value == pytest.approx(min(state.history), rel=1e-9)
+    assert min(state.history) <= state.history[0]
+    assert state.history[-1] > min(state.history)  # the schedule really did overshoot

@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m tuning", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default="ups_pu", help=f"one of {list(P.ROBOTS)}")
     p.add_argument("--controller", default="hclsmc_observer", help="a jaxrobot.control.registry name")
-    p.add_argument("--tune", default="", help="comma-separated gains to tune (default: every constrained gain)")
+    p.add_argument("--tune", default="", help="comma-separated gains to tune (default: the registry's default_tunable)")
     p.add_argument("--iterations", type=int, default=30)
     p.add_argument("--batch", type=int, default=8, help="training rollouts per iteration")
     p.add_argument("--eval-batch", type=int, default=32, help="held-out rollouts")
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     eval_problem = P.named_problem(args.robot, args.controller, sign_eps=sign_eps, scenario_kwargs=sc_kwargs)
     train_kwargs = dict(sc_kwargs, horizon=args.train_horizon) if args.train_horizon else sc_kwargs
     train_problem = P.named_problem(args.robot, args.controller, sign_eps=sign_eps, scenario_kwargs=train_kwargs)
-    tunable = [s for s in args.tune.split(",") if s] or sorted(train_problem.constraints)
+    tunable = [s for s in args.tune.split(",") if s] or list(train_problem.tunable or sorted(train_problem.constraints))
     transforms.check_tunable(train_problem.base_gains, tunable, train_problem.constraints)
 
     sampler = SamplerConfig(amplitude_scale=(0.5, 1.5), mismatch=args.mismatch, **DEFAULTS[args.robot])

@@ -28,6 +28,7 @@ class Problem(NamedTuple):
     nominal_amplitude: Array  # (n,) disturbance amplitudes the sampler scales
     e_scale: Any = 1.0  # per-coordinate error scale of the loss
     u_scale: Any = 1.0  # per-input scale of the loss
+    tunable: tuple = ()  # gains tuned by default (empty: every constrained gain)
 
 
 class Batch(NamedTuple):
@@ -106,4 +107,5 @@ def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.
     base = registry.default_gains(controller, robot) if gains is None else gains
     ctrl.validate(base)
     scenario = sc.get_scenario(robot, **(scenario_kwargs or {}))
-    return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), scale_inertia, amp, e_scale, u_scale)
+    return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), scale_inertia, amp, e_scale, u_scale,
+                   registry.default_tunable(controller))

@@ -99,8 +99,10 @@ class TrainState(NamedTuple):
     theta: dict
     opt_state: Any
     step: int
-    history: list  # training risk per iteration
+    history: list  # training risk at the parameters each iteration started from
     skipped: int  # non-finite gradients skipped so far
+    best_theta: dict  # the parameters with the lowest training risk seen so far
+    best_value: float
 
 
 # --------------------------------------------------------------------------
@@ -113,11 +115,11 @@ def fingerprint(description: dict) -> str:
 
 
 def save_checkpoint(path: str, state: TrainState, run_id: str, norms: dict) -> None:
-    leaves = jax.tree_util.tree_leaves((state.theta, state.opt_state))
+    leaves = jax.tree_util.tree_leaves((state.theta, state.opt_state, state.best_theta))
     payload = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
     payload["meta"] = np.asarray(json.dumps(dict(
         run_id=run_id, step=state.step, history=state.history, skipped=state.skipped,
-        n_leaves=len(leaves), norms=norms)))
+        best_value=state.best_value, n_leaves=len(leaves), norms=norms)))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
     try:
@@ -143,15 +145,18 @@ def load_checkpoint(path: str, template: TrainState, run_id: str) -> tuple[Train
         raise ValueError(
             f"checkpoint {path!r} belongs to a different run configuration "
             f"(run id {meta.get('run_id')!r}, this run {run_id!r}); delete it or use another --out")
-    tmpl_leaves, treedef = jax.tree_util.tree_flatten((template.theta, template.opt_state))
+    tmpl_leaves, treedef = jax.tree_util.tree_flatten((template.theta, template.opt_state, template.best_theta))
     if len(leaves) != len(tmpl_leaves):
         raise ValueError(f"checkpoint {path!r} has {len(leaves)} arrays, expected {len(tmpl_leaves)}")
     for i, (a, b) in enumerate(zip(leaves, tmpl_leaves)):
         if a.shape != np.shape(b):
             raise ValueError(f"checkpoint {path!r}: array {i} has shape {a.shape}, expected {np.shape(b)}")
-    theta, opt_state = jax.tree_util.tree_unflatten(
+    theta, opt_state, best_theta = jax.tree_util.tree_unflatten(
         treedef, [jnp.asarray(a, dtype=jnp.asarray(b).dtype) for a, b in zip(leaves, tmpl_leaves)])
-    return TrainState(theta, opt_state, int(meta["step"]), list(meta["history"]), int(meta["skipped"])), meta["norms"]
+    best_value = float("inf") if meta["best_value"] is None else float(meta["best_value"])
+    state = TrainState(theta, opt_state, int(meta["step"]), list(meta["history"]), int(meta["skipped"]),
+                       best_theta, best_value)
+    return state, meta["norms"]
 
 
 # --------------------------------------------------------------------------
@@ -184,7 +189,9 @@ def train(
 ) -> tuple[Any, TrainState, dict]:
     """Tune ``tunable`` gains of ``problem`` on ``train_batch``.
 
-    Returns ``(tuned_gains, final TrainState, info)``. ``resume`` continues from
+    Returns ``(tuned_gains, final TrainState, info)``: the tuned gains are the
+    best iterate on the training batch (an iteration that made the loss worse
+    is never what the run hands back). ``resume`` continues from
     ``checkpoint_path`` (which must exist and match ``run_description``).
     ``stop_after`` ends the loop early after that many iterations (used to test
     interruption; the checkpoint is written as at any other stop).
@@ -195,7 +202,7 @@ def train(
     opt = make_optimizer(cfg)
     run_id = fingerprint(dict(run_description or {}, tunable=list(tunable), weights=weights._asdict(),
                               cfg=cfg._asdict()))
-    state = TrainState(theta0, opt.init(theta0), 0, [], 0)
+    state = TrainState(theta0, opt.init(theta0), 0, [], 0, theta0, float("inf"))
 
     if resume:
         if not checkpoint_path or not os.path.exists(checkpoint_path):
@@ -215,13 +222,16 @@ def train(
 
     t0 = time.perf_counter()
     compile_s = None
-    theta, opt_state, step, history, skipped = state
+    theta, opt_state, step, history, skipped, best_theta, best_value = state
     history = list(history)
     last = cfg.iterations if stop_after is None else min(cfg.iterations, step + stop_after)
     while step < last:
         ts = time.perf_counter()
+        theta_in = theta
         theta, opt_state, value, finite = update(theta, opt_state, train_batch)
         value = float(value)
+        if np.isfinite(value) and value < best_value:
+            best_theta, best_value = theta_in, value
         if compile_s is None:
             compile_s = time.perf_counter() - ts
         step += 1
@@ -230,9 +240,10 @@ def train(
         if progress:
             _progress(step, cfg.iterations, value, skipped, t0)
         if checkpoint_path and (step % cfg.checkpoint_every == 0 or step == last):
-            save_checkpoint(checkpoint_path, TrainState(theta, opt_state, step, history, skipped), run_id, norms)
-    state = TrainState(theta, opt_state, step, history, skipped)
-    gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
+            save_checkpoint(checkpoint_path, TrainState(theta, opt_state, step, history, skipped, best_theta,
+                                                        best_value), run_id, norms)
+    state = TrainState(theta, opt_state, step, history, skipped, best_theta, best_value)
+    gains = transforms.to_gains(best_theta, problem.base_gains, problem.constraints)
     info = dict(norms=norms, run_id=run_id, wall_time_s=time.perf_counter() - t0,
                 first_iteration_s=compile_s, skipped=skipped)
     return gains, state, info

@@ -51,6 +51,7 @@ class Entry(NamedTuple):
     defaults: dict  # robot name -> zero-argument function returning gains
     constraints: dict  # gain name -> ("positive",) | ("interval", lo, hi)
     description: str = ""
+    tunable: tuple = ()  # gains the tuner moves by default (empty: all of them)
 
 
 def _float_dtype():
@@ -310,6 +311,10 @@ CONTROLLERS["nn_tsmc"] = Entry(
     defaults={"rrc": nn_tsmc_lib.default_gains, "generic": nn_tsmc_lib.generic_gains},
     constraints=_NN_TSMC_CONSTRAINTS,
     description="RBF-network nonsingular terminal SMC, adaptive weights and switching gain (seed 001)",
+    # The learning loop is stable in a narrow region (nn_tsmc.py, "Tuning"): moving the
+    # centres, input scales and initial weights together with the rates made the
+    # default tuning run diverge, so by default the tuner moves the rates and widths.
+    tunable=("gamma", "gamma_k", "gamma_w", "k0", "ratio", "sigma", "widths"),
 )
 CONTROLLERS["ntsmc"] = Entry(
     factory=lambda sign_eps=None: nn_tsmc_lib.ntsmc(sign_eps=sign_eps),
@@ -317,6 +322,7 @@ CONTROLLERS["ntsmc"] = Entry(
     defaults={"rrc": nn_tsmc_lib.ntsmc_default_gains, "generic": nn_tsmc_lib.generic_gains},
     constraints=_NN_TSMC_CONSTRAINTS,
     description="nonsingular terminal SMC, fixed switching gain K̂(0), no network",
+    tunable=("gamma", "k0", "ratio"),
 )
 CONTROLLERS["ctc"] = CONTROLLERS["ctc"]._replace(defaults={**CONTROLLERS["ctc"].defaults, "rrc": _ctc_rrc})
 
@@ -369,6 +375,12 @@ def default_gains(name: str, robot: str = "generic"):
 def gain_names(name: str) -> tuple[str, ...]:
     """Field names of the gains of controller ``name``, in order."""
     return tuple(_entry(name).gains_type._fields)
+
+
+def default_tunable(name: str) -> tuple[str, ...]:
+    """The gains the tuner moves by default for controller ``name``."""
+    entry = _entry(name)
+    return tuple(entry.tunable) or tuple(entry.gains_type._fields)
 
 
 def constraints(name: str) -> dict:
