@@ -95,3 +95,30 @@ def test_numpy_model_agrees():
     params = ups_pu.default_params(5.0)
     a = scipy_loop.forward_dynamics(geo.numbers(params), X, XD, TAU, D)
     np.testing.assert_allclose(a, _ours(params, X, XD, TAU, D), rtol=1e-10, atol=1e-12)
+
+
+def test_mujoco_trajectory_agrees_with_ours():
+    # soft constraints settle within a few time constants (2·timestep), so the
+    # trajectories agree far better than one instantaneous acceleration does
+    mujoco = pytest.importorskip("mujoco", reason="MuJoCo peer needs the optional extra: pip install mujoco")
+    import jax
+    from mujoco import rollout
+
+    from experiments.peers import mjcf
+    from jaxrobot.sim import rk4_step
+
+    params = ups_pu.default_params(5.0)
+    h, n = 1e-4, 300
+    m = mjcf.load_model(params, timestep=h)
+    ctrl = np.tile(np.concatenate([TAU, D]), (n, 1))
+    states, _ = rollout.rollout(m, mujoco.MjData(m), mjcf.full_state(m, params, X, XD)[None], ctrl[None])
+    x_mj = states[0][:, mjcf.state_slices(m)[0]][:, :3]
+
+    def step(s, _):
+        s = rk4_step(lambda t, z: ups_pu.dynamics(params, z, jnp.asarray(TAU), jnp.asarray(D)), s, 0.0, h)
+        return s, s[:3]
+
+    _, x_ours = jax.jit(lambda s0: jax.lax.scan(step, s0, None, length=n))(jnp.concatenate([jnp.asarray(X), jnp.asarray(XD)]))
+    moved = np.max(np.abs(np.asarray(x_ours) - X))
+    assert moved > 1e-3  # the robot really moves over these 30 ms
+    np.testing.assert_allclose(x_mj, np.asarray(x_ours), atol=1e-6 * moved)
