@@ -16,6 +16,7 @@ import sys
 import time
 
 import jax
+import numpy as np
 
 from jaxrobot.scenarios import SamplerConfig
 from tuning import objective, problem as P, report, trainer, transforms
@@ -149,6 +150,8 @@ def main(argv=None) -> int:
         robot=args.robot, controller=args.controller, config=description, tuned_gains=tunable,
         sign="exact" if sign_eps is None else f"tanh(s/{sign_eps})",
         before=before, after=after,
+        peak_force=dict(before=float(np.abs(np.asarray(before_trajs.u)).max()),
+                        after=float(np.abs(np.asarray(after_trajs.u)).max())),
         rollouts=int(state.step * args.batch),
         rollouts_forward_equivalent=None if ratio is None else float(state.step * args.batch * ratio),
         iteration_cost_over_forward=ratio,
@@ -161,8 +164,9 @@ def main(argv=None) -> int:
     ))
     title = f"{args.controller} on {args.robot}"
     report.plot_loss(state.history, os.path.join(out, "loss_curve.png"), title)
+    units = {"ups_pu": ("[m]", "[rad]", "[rad]"), "rrc": ("[rad]", "[rad]", "[rad]")}[args.robot]
     report.plot_before_after(before_trajs, after_trajs, os.path.join(out, "errors_before_after.png"),
-                             f"{title}: held-out |e| before vs after tuning")
+                             f"{title}: held-out |e| before vs after tuning", units)
     print(f"before: mean stable error {before['mean_stable_error']:.3e}, p95 {before['p95_stable_error']:.3e}")
     print(f"after:  mean stable error {after['mean_stable_error']:.3e}, p95 {after['p95_stable_error']:.3e}")
     print(f"one iteration = {ratio:.2f} × a forward rollout of the batch; wrote {out}/")
