@@ -36,17 +36,46 @@ def _flatten(theta):
     return np.asarray(flat), unravel
 
 
-def setup(problem, tunable, weights, batch_size, eval_size, seed, sampler):
+class Compiled:
+    """The loss and one optimiser step of a problem, each compiled once and reused for
+    every seed (batches and term norms are arguments, not constants)."""
+
+    def __init__(self, problem, weights, lr, iterations):
+        import optax
+
+        cfg = trainer.TrainConfig(iterations=iterations, learning_rate=lr)
+        self.opt = trainer.make_optimizer(cfg)
+        loss = trainer.make_loss(problem, weights, cfg)
+        self.loss = jax.jit(loss)  # (theta, batch, norms) -> (risk, per-rollout terms)
+
+        def step(theta, state, batch, norms):
+            value, grads = jax.value_and_grad(lambda th: loss(th, batch, norms)[0])(theta)
+            updates, state = self.opt.update(grads, state, theta)
+            return optax.apply_updates(theta, updates), state, value
+
+        self.step = jax.jit(step)
+
+    def norms(self, theta, batch):
+        """Batch means of the raw terms at ``theta`` (non-diverged rollouts), as in the tuner."""
+        ones = {k: jnp.asarray(1.0) for k in objective.TERMS}
+        _, terms = self.loss(theta, batch, ones)
+        ok = ~np.asarray(terms["diverged"], bool)
+        out = {}
+        for k in objective.TERMS:
+            v = float(np.asarray(terms[k])[ok].mean()) if ok.any() else 1.0
+            out[k] = jnp.asarray(v if v > 0 else 1.0)
+        return out
+
+
+def setup(problem, tunable, compiled, batch_size, eval_size, seed, sampler):
     k_train, k_eval = jax.random.split(jax.random.PRNGKey(seed))
     train_batch = P.make_batch(problem, k_train, batch_size, sampler)
     eval_batch = P.make_batch(problem, k_eval, eval_size, sampler)
     theta0 = transforms.init_params(problem.base_gains, tunable, problem.constraints)
-    norms = trainer.term_norms(problem, weights, train_batch, theta0)
-    cfg = trainer.TrainConfig(normalise=True)
-    loss = trainer.make_loss(problem, weights, cfg)
-    f_train = jax.jit(lambda th: loss(th, train_batch, norms)[0])
-    f_eval = jax.jit(lambda th: loss(th, eval_batch, norms)[0])
-    return theta0, train_batch, norms, loss, f_train, f_eval
+    norms = compiled.norms(theta0, train_batch)
+    f_train = lambda th: compiled.loss(th, train_batch, norms)[0]
+    f_eval = lambda th: compiled.loss(th, eval_batch, norms)[0]
+    return theta0, train_batch, norms, f_train, f_eval
 
 
 def _safe(x):
@@ -54,48 +83,33 @@ def _safe(x):
     return x if np.isfinite(x) else 1e6
 
 
-def measure_gradient_cost(loss, theta0, batch, norms, repeats=3):
-    """r = time(value_and_grad) / time(forward), both compiled and warm (medians)."""
-    fwd = jax.jit(lambda th: loss(th, batch, norms)[0])
-    vg = jax.jit(jax.value_and_grad(lambda th: loss(th, batch, norms)[0]))
-    jax.block_until_ready(fwd(theta0))
-    jax.block_until_ready(vg(theta0))
+def measure_gradient_cost(compiled, theta0, batch, norms, repeats=3):
+    """r = time(one optimiser step: value_and_grad + update) / time(forward loss), warm medians."""
+    state = compiled.opt.init(theta0)
+    jax.block_until_ready(compiled.loss(theta0, batch, norms))
+    jax.block_until_ready(compiled.step(theta0, state, batch, norms))
     tf, tg = [], []
     for _ in range(repeats):
-        t = time.perf_counter(); jax.block_until_ready(fwd(theta0)); tf.append(time.perf_counter() - t)
-        t = time.perf_counter(); jax.block_until_ready(vg(theta0)); tg.append(time.perf_counter() - t)
+        t = time.perf_counter(); jax.block_until_ready(compiled.loss(theta0, batch, norms)); tf.append(time.perf_counter() - t)
+        t = time.perf_counter(); jax.block_until_ready(compiled.step(theta0, state, batch, norms)); tg.append(time.perf_counter() - t)
     return float(np.median(tg) / np.median(tf)), float(np.median(tf)), float(np.median(tg))
 
 
-def run_gradient(problem, tunable, weights, train_batch, f_eval, budget, batch_size, ratio, lr, log):
+def run_gradient(compiled, theta0, train_batch, norms, f_eval, budget, batch_size, ratio, log):
     iters = max(1, int(budget // (batch_size * ratio)))
-    cfg = trainer.TrainConfig(iterations=iters, learning_rate=lr)
-    theta = transforms.init_params(problem.base_gains, tunable, problem.constraints)
-    opt = trainer.make_optimizer(cfg)
-    norms = trainer.term_norms(problem, weights, train_batch, theta)
-    loss = trainer.make_loss(problem, weights, cfg)
-    step = jax.jit(lambda th, st: _grad_step(loss, opt, th, st, train_batch, norms))
-    state = opt.init(theta)
+    theta, state = theta0, compiled.opt.init(theta0)
     curve = [(0.0, _safe(f_eval(theta)))]
     best_train = np.inf
     for i in range(iters):
         theta_prev = theta
-        theta, state, value = step(theta, state)
+        theta, state, value = compiled.step(theta, state, train_batch, norms)
         value = _safe(value)  # loss at theta_prev
         if value < best_train:
             best_train = value
             curve.append(((i + 1) * batch_size * ratio, _safe(f_eval(theta_prev))))
         log(f"  gradient {i + 1}/{iters} train {value:.4g}")
-    curve.append((iters * batch_size * ratio, min(curve[-1][1], _safe(f_eval(theta)))))
+    curve.append((iters * batch_size * ratio, curve[-1][1]))
     return curve
-
-
-def _grad_step(loss, opt, theta, state, batch, norms):
-    import optax
-
-    value, grads = jax.value_and_grad(lambda th: loss(th, batch, norms)[0])(theta)
-    updates, state = opt.update(grads, state, theta)
-    return optax.apply_updates(theta, updates), state, value
 
 
 def run_random_search(theta0, f_train, f_eval, budget, batch_size, sigma, seed, log):
@@ -167,24 +181,28 @@ def main(argv=None):
     tunable = list(problem.tunable or sorted(problem.constraints))
     weights = objective.LossWeights(ise=1.0, stable=1.0, chatter=0.001, effort=0.01)
     sampler = SamplerConfig(amplitude_scale=(0.5, 1.5), mismatch=0.1, initial_error=0.01)
-    try:
-        import cma  # noqa: F401
+    import importlib.util
+
+    if importlib.util.find_spec("cma") is not None:  # optional extra
         methods = ["gradient", "random_search", "cma_es"]
-    except ImportError:
+    else:
         methods = ["gradient", "random_search"]
         log("cma not installed (pip install '.[compare]'): CMA-ES skipped")
 
     curves = {m: [] for m in methods}
     ratios, t0 = [], time.perf_counter()
+    # One compilation for all seeds; the cosine schedule spans budget/B steps (the most
+    # iterations the budget could buy), so it does not depend on the measured cost.
+    compiled = Compiled(problem, weights, args.lr, iterations=max(1, int(args.budget // args.batch)))
     for seed in range(args.seeds):
         log(f"seed {seed}: setting up (batch {args.batch}, held-out {args.eval_batch}, horizon {args.horizon} s)")
-        theta0, train_batch, norms, loss, f_train, f_eval = setup(
-            problem, tunable, weights, args.batch, args.eval_batch, seed, sampler)
-        ratio, tf, tg = measure_gradient_cost(loss, theta0, train_batch, norms)
-        ratios.append(dict(seed=seed, ratio=ratio, forward_s=tf, value_and_grad_s=tg))
+        theta0, train_batch, norms, f_train, f_eval = setup(
+            problem, tunable, compiled, args.batch, args.eval_batch, seed, sampler)
+        ratio, tf, tg = measure_gradient_cost(compiled, theta0, train_batch, norms)
+        ratios.append(dict(seed=seed, ratio=ratio, forward_s=tf, step_s=tg))
         log(f"  measured: one gradient step = {ratio:.2f} forward rollouts of the batch")
-        curves["gradient"].append(run_gradient(problem, tunable, weights, train_batch, f_eval, args.budget,
-                                               args.batch, ratio, args.lr, log))
+        curves["gradient"].append(run_gradient(compiled, theta0, train_batch, norms, f_eval, args.budget,
+                                               args.batch, ratio, log))
         curves["random_search"].append(run_random_search(theta0, f_train, f_eval, args.budget, args.batch,
                                                          args.sigma, seed, log))
         if "cma_es" in curves:

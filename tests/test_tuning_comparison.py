@@ -1,4 +1,5 @@
 """The black-box comparison machinery on the linear plant (tiny budgets)."""
+import jax.numpy as jnp
 import numpy as np
 
 from experiments import tuning_comparison as tc
@@ -9,17 +10,21 @@ from tuning import objective, trainer
 def test_methods_share_the_loss_and_respect_the_budget():
     prob, batch = linear_problem(horizon=1.0), linear_batch()
     weights = objective.LossWeights(ise=1.0, stable=1.0, effort=0.01)
-    loss = trainer.make_loss(prob, weights, trainer.TrainConfig())
-    theta0 = {"kp": np.zeros(1), "kd": np.zeros(1)}
-    norms = trainer.term_norms(prob, weights, batch, theta0)
-    f = lambda th: loss(th, batch, norms)[0]
-    ratio, tf, tg = tc.measure_gradient_cost(loss, theta0, batch, norms, repeats=2)
+    compiled = tc.Compiled(prob, weights, lr=0.1, iterations=10)
+    theta0 = {"kp": jnp.zeros(1), "kd": jnp.zeros(1)}
+    norms = compiled.norms(theta0, batch)
+    # The same normalisation as the tuner's.
+    ref = trainer.term_norms(prob, weights, batch, theta0)
+    for k in ref:
+        np.testing.assert_allclose(float(norms[k]), ref[k], rtol=1e-12)
+    f = lambda th: compiled.loss(th, batch, norms)[0]
+    ratio, tf, tg = tc.measure_gradient_cost(compiled, theta0, batch, norms, repeats=2)
     assert ratio > 0 and tf > 0 and tg > 0
     log = lambda s: None
     budget, B = 40, batch.state0.shape[0]
     rs = tc.run_random_search(theta0, f, f, budget, B, 0.5, 0, log)
     cm = tc.run_cma(theta0, f, f, budget, B, 0.5, 0, log)
-    gr = tc.run_gradient(prob, ["kp", "kd"], weights, batch, f, budget, B, ratio, 0.1, log)
+    gr = tc.run_gradient(compiled, theta0, batch, norms, f, budget, B, ratio, log)
     for curve in (rs, cm, gr):
         r, v = np.array(curve).T
         assert r.max() <= budget + 1e-9 and np.all(np.diff(r) >= 0)
