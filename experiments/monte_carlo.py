@@ -49,8 +49,21 @@ devices of all processes; every process gets the full results
 run needs the results folder on a filesystem that all processes see (each
 process decides from it which chunks to skip).
 
-Default horizon and cost: see :data:`ROBOT_DEFAULTS` and the README's
-measured figures; ``--horizon`` shortens the run.
+Defaults and cost. The horizons are the scenarios' own (4 s and 5 s at 1 kHz),
+so the stable stage is the seeds' (t ≥ 2 s, t ≥ 2.5 s); chunk 256 (≈ 250 MB
+of scan temporaries for the 3UPS/PU in float64; throughput depended little on
+the chunk size in 16…256); one CPU device per core (``--host-devices auto``:
+one CPU device runs its vmapped scan on about one core). Measured on the
+shared 2-core development machine, float64 (other jobs running, load 3–10):
+
+  --robot ups_pu --samples 4096   6 controllers × 4096 × 4000 steps:   535 s wall
+                                  (2 host devices; compile 4–11 s and 39–81 samples/s
+                                  per controller); 1788 s with 1 device at load ≈ 10
+  --robot rrc --samples 4096      3 controllers × 4096 × 5000 steps:  1636 s wall
+                                  (2 host devices; 7–8 samples/s per controller)
+
+For a quick look use fewer samples (``--samples 512``: ≈ 1/8 of the time) or a
+shorter ``--horizon`` (the stable stage is always the second half of it).
 """
 from __future__ import annotations
 
@@ -446,8 +459,9 @@ def main(argv=None) -> int:
         m = m._replace(saturated=np.asarray(m.peak_force) > u_limit)
         results[e["label"]] = m
         s = mc.summarize(m)
+        extra = {} if e["data"] is None else dict(tuned_with_sign_eps=e["data"].get("sign_eps"))
         summaries[e["label"]] = dict(controller=e["controller"], gains_source=e["source"],
-                                     gains=desc["gains"], **s)
+                                     gains=desc["gains"], **extra, **s)
         timing["per_controller"][e["label"]] = info
         log(f"[{e['label']}] stable error p50 {s['stable_error_max']['p50']}, p95 {s['stable_error_max']['p95']}; "
             f"diverged {s['n_diverged']}, saturated {s['n_saturated']} of {s['n_samples']}")

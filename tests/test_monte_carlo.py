@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -14,11 +13,8 @@ import numpy as np
 import pytest
 
 from jaxrobot import montecarlo as mc
-from jaxrobot import scenarios as sc
-from jaxrobot.robots import linear
-from jaxrobot.sim import SimConfig, simulate
-from pdutil import PD, PDGains
-from tuning.problem import Problem
+from jaxrobot.sim import simulate
+from pdutil import PD
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 N = 10  # samples; chunk 3 -> 4 chunks (last one padded), on 4 devices chunk 4 -> 3 chunks
@@ -30,7 +26,7 @@ import jax.numpy as jnp, numpy as np
 from jaxrobot import montecarlo as mc, scenarios as sc
 from jaxrobot.robots import linear
 from jaxrobot.sim import SimConfig
-from pdutil import PD, PDGains
+from pdutil import PD
 from tuning.problem import Problem
 
 def make_problem(scale_inertia=linear.scale_inertia):
