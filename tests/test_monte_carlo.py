@@ -26,7 +26,7 @@ import jax.numpy as jnp, numpy as np
 from jaxrobot import montecarlo as mc, scenarios as sc
 from jaxrobot.robots import linear
 from jaxrobot.sim import SimConfig
-from pdutil import PD
+from pdutil import PD, PDGains
 from tuning.problem import Problem
 
 def make_problem(scale_inertia=linear.scale_inertia):
