@@ -59,8 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-batch", type=int, default=32, help="held-out rollouts")
     p.add_argument("--lr", type=float, default=0.05)
     p.add_argument("--clip", type=float, default=1.0)
-    p.add_argument("--weights", default="ise=1,stable=1,chatter=0.001,effort=0.01",
-                   help="loss weights name=value (normalised by the starting gains' values)")
+    p.add_argument("--weights", default="ise=1,stable=1,chatter=0.001,effort=0.01,saturation=10",
+                   help="loss weights name=value (ise, stable, chatter, effort: normalised by the starting "
+                        "gains' values; saturation: excess over the actuator limit; diverged)")
     p.add_argument("--risk", default="mean", choices=["mean", "cvar"])
     p.add_argument("--alpha", type=float, default=0.9, help="CVaR level")
     p.add_argument("--horizon", type=float, default=None, help="simulated seconds (default: the scenario's)")

@@ -7,14 +7,16 @@ Per rollout (all smooth in the gains):
     stable     = mean over the stable stage of |e / e_scale|²
     chatter    = mean_t |Δu / (u_scale · dt)|²         energy of u̇
     effort     = mean_t |u / u_scale|²
+    saturation = mean_t Σ_i relu(|u_i| / u_limit − 1)²   actuator-limit excess
     diverged   = 1 if the rollout diverged
 
-    loss = Σ_k w_k · term_k / norm_k
+    loss = Σ_k w_k · term_k / norm_k + w_sat · saturation + w_div · diverged
 
 ``norm_k`` makes the weights dimensionless: by default every term is divided
 by its batch mean at the starting gains (so ``w_k`` is the relative importance
 of a term), or by 1 when ``normalise=False`` (then the weights carry units,
-as in an LQR cost). The divergence term is never normalised. The batch risk is
+as in an LQR cost). The saturation and divergence terms are never normalised
+(they are zero at good starting gains). The batch risk is
 the mean, or CVaR_α: the mean of the worst ``⌈(1 − α) B⌉`` rollouts.
 """
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from jaxrobot import metrics
@@ -35,6 +38,7 @@ class LossWeights(NamedTuple):
     stable: float = 1.0
     chatter: float = 0.0
     effort: float = 0.0
+    saturation: float = 0.0
     diverged: float = 100.0
 
 
@@ -46,8 +50,11 @@ def check_weights(w: LossWeights) -> None:
         raise ValueError("all loss weights are zero: nothing to optimise")
 
 
-def loss_terms(traj, e_scale: Array = 1.0, u_scale: Array = 1.0) -> dict:
-    """The raw per-rollout terms (a dict of scalars) of one trajectory."""
+def loss_terms(traj, e_scale: Array = 1.0, u_scale: Array = 1.0, u_limit: Array = float("inf")) -> dict:
+    """The raw per-rollout terms (a dict of scalars) of one trajectory.
+
+    ``u_limit`` (scalar or (n_u,)) is the actuator limit of the saturation term.
+    """
     e = traj.error / e_scale
     u = traj.u / u_scale
     t = traj.t
@@ -60,13 +67,14 @@ def loss_terms(traj, e_scale: Array = 1.0, u_scale: Array = 1.0) -> dict:
         stable=stable,
         chatter=jnp.mean(du * du),
         effort=jnp.mean(u * u),
+        saturation=jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(traj.u) / u_limit - 1.0) ** 2, axis=-1)),
         diverged=traj.diverged.astype(e.dtype),
     )
 
 
 def combine(terms: dict, weights: LossWeights, norms: dict | None = None) -> Array:
     """Weighted sum of the terms of one rollout (``norms`` per term, default 1)."""
-    total = weights.diverged * terms["diverged"]
+    total = weights.diverged * terms["diverged"] + weights.saturation * terms["saturation"]
     for k in TERMS:
         w = getattr(weights, k)
         if w:

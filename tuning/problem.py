@@ -29,6 +29,7 @@ class Problem(NamedTuple):
     e_scale: Any = 1.0  # per-coordinate error scale of the loss
     u_scale: Any = 1.0  # per-input scale of the loss
     tunable: tuple = ()  # gains tuned by default (empty: every constrained gain)
+    u_limit: Any = float("inf")  # actuator limit of the loss's saturation term
 
 
 class Batch(NamedTuple):
@@ -81,13 +82,14 @@ def _robot(robot: str):
 
         # Nominal disturbance of scenario U; errors in m and rad are comparable
         # (the reference swings 0.04 m and 0.15 rad), leg forces ~ 25 N.
-        return ups_pu.scale_inertia, jnp.array([2.0, 0.1, 0.1]), 1.0, 25.0
+        # Actuator limit 150 N: 1.25 × the 120 N peak budget the default gains were designed to.
+        return ups_pu.scale_inertia, jnp.array([2.0, 0.1, 0.1]), 1.0, 25.0, 150.0
     if robot == "rrc":
         from jaxrobot.robots import rrc
 
         # Scenario R has no external disturbance; robustness batches add a small
         # torque disturbance on the driving joints [N·m].
-        return rrc.scale_inertia, jnp.array([0.2, 0.2, 0.2]), 1.0, 1.0
+        return rrc.scale_inertia, jnp.array([0.2, 0.2, 0.2]), 1.0, 1.0, 40.0
     raise ValueError(f"unknown robot {robot!r}; known: {list(ROBOTS)}")
 
 
@@ -100,7 +102,7 @@ def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.
     """
     from jaxrobot.control import registry
 
-    scale_inertia, amp, e_scale, u_scale = _robot(robot)
+    scale_inertia, amp, e_scale, u_scale, u_limit = _robot(robot)
     if controller not in registry.CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; known: {sorted(registry.CONTROLLERS)}")
     ctrl = registry.make(controller, sign_eps=sign_eps)
@@ -108,4 +110,4 @@ def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.
     ctrl.validate(base)
     scenario = sc.get_scenario(robot, **(scenario_kwargs or {}))
     return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), scale_inertia, amp, e_scale, u_scale,
-                   registry.default_tunable(controller))
+                   registry.default_tunable(controller), u_limit)

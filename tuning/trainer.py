@@ -73,7 +73,7 @@ def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig
     def loss(theta, batch: Batch, norms):
         gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
         trajs = rollout_batch(problem, gains, batch)
-        terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale))(trajs)
+        terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale, problem.u_limit))(trajs)
         losses = jax.vmap(lambda t: objective.combine(t, weights, norms))(terms)
         return objective.risk(losses, cfg.risk, cfg.alpha), terms
 
@@ -84,7 +84,7 @@ def term_norms(problem: Problem, weights, batch: Batch, theta) -> dict:
     """Batch means of each loss term at the starting gains (finite rollouts only)."""
     gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
     trajs = jax.jit(lambda g, b: rollout_batch(problem, g, b))(gains, batch)
-    terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale))(trajs)
+    terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale, problem.u_limit))(trajs)
     ok = ~trajs.diverged
     if not bool(jnp.any(ok)):
         raise ValueError("every rollout of the training batch diverges at the starting gains")
