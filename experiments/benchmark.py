@@ -143,6 +143,12 @@ def _log(msg: str) -> None:
     sys.stderr.flush()
 
 
+def _partial(result: dict) -> None:
+    """Emit a cumulative result now, so that a later hang or timeout loses only what follows."""
+    sys.stdout.write(RESULT_TAG + json.dumps(dict(ok=True, partial=True, **result)) + "\n")
+    sys.stdout.flush()
+
+
 def _block(x):
     import jax
 
@@ -167,9 +173,24 @@ def worker_throughput(spec: dict) -> dict:
     from jaxrobot.scenarios import SamplerConfig
     from tuning import problem as P
 
+    import threading
+
     rows = []
     for B, n in zip(spec["batches"], spec["steps"]):
         _log(f"throughput {spec['robot']}/{spec['controller']} {spec['dtype']} batch {B} x {n} steps")
+        # jaxlib 0.10.2's batched LAPACK kernels (jnp.linalg.solve under vmap) fan out over
+        # XLA's intra-op pool and block on it; two such calls running at once on a 2-thread
+        # pool can deadlock. A row that hangs is reported (and retried once by the parent).
+        started = time.perf_counter()
+
+        def hang(B=B, n=n, started=started):
+            _log(f"  batch {B}: no progress after {time.perf_counter() - started:.0f} s: reporting a hang")
+            _partial(dict(rows=rows, hung=dict(batch=B, n_steps=n, after_s=time.perf_counter() - started)))
+            os._exit(3)
+
+        watchdog = threading.Timer(spec.get("row_timeout_s", 300.0), hang)
+        watchdog.daemon = True
+        watchdog.start()
         pr = _problem(spec["robot"], spec["controller"], n)
         batch = P.make_batch(pr, jax.random.PRNGKey(B), B, SamplerConfig())
 
@@ -184,6 +205,8 @@ def worker_throughput(spec: dict) -> dict:
                          steps_per_s=B * n / t["wall_s"], steps_per_cpu_s=B * n / max(t["cpu_s"], 1e-12),
                          diverged_fraction=float(jnp.mean(div)), mean_sq_error=float(jnp.mean(mse))))
         _log(f"  compile {info['trace_s'] + info['compile_s']:.1f} s, {rows[-1]['steps_per_s']:.3g} steps/s")
+        watchdog.cancel()
+        _partial(dict(rows=rows, backend=jax.default_backend(), devices=len(jax.devices())))
     return dict(rows=rows, backend=jax.default_backend(), devices=len(jax.devices()))
 
 
@@ -217,7 +240,7 @@ def worker_gradient(spec: dict) -> dict:
         _log(f"  {name}: {t['wall_s']:.3g} s per call")
         value = box["v"]
         finite = bool(np.all([np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(value)]))
-        out[name] = dict(**info, **t, rss=rss, finite=finite)
+        out[name] = dict(**info, **t, rss=rss, finite=finite, hlo=_hlo_counts(compiled))
     out["ratio"] = out["grad"]["wall_s"] / out["forward"]["wall_s"]
     return out
 
@@ -546,19 +569,58 @@ def spawn(spec: dict, timeout: float) -> dict:
     env["JAX_ENABLE_X64"] = "1" if spec.get("dtype", "float64") == "float64" else "0"
     if spec.get("xla_flags"):
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + spec["xla_flags"]).strip()
+    # our arrays are tiny: BLAS threads only compete with XLA's (and OpenBLAS's pool inside
+    # XLA's LAPACK custom calls is a deadlock risk), so every worker runs single-threaded BLAS
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
     cmd = [sys.executable, "-m", "experiments.benchmark", "--worker", json.dumps(spec)]
     t0 = time.perf_counter()
+    note = None
     try:
         proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=None, text=True, timeout=timeout, env=env,
                               cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    except subprocess.TimeoutExpired:
-        return dict(ok=False, error=f"timed out after {timeout:.0f} s", spec=spec)
-    for line in proc.stdout.splitlines()[::-1]:
+        stdout, code = proc.stdout, proc.returncode
+    except subprocess.TimeoutExpired as exc:
+        stdout = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        code, note = None, f"timed out after {timeout:.0f} s"
+    for line in stdout.splitlines()[::-1]:
         if line.startswith(RESULT_TAG):
             res = json.loads(line[len(RESULT_TAG):])
             res["spec"], res["process_s"] = spec, time.perf_counter() - t0
+            if note or res.get("partial"):
+                res["incomplete"] = note or f"worker exited with {code} after a partial result"
             return res
-    return dict(ok=False, error=f"worker exited with {proc.returncode} without a result", spec=spec)
+    return dict(ok=False, error=note or f"worker exited with {code} without a result", spec=spec)
+
+
+def spawn_throughput(spec: dict, timeout: float) -> dict:
+    """A throughput worker; a batch size that hangs is retried once in a fresh process,
+    then recorded under ``hung`` and the remaining batch sizes go on."""
+    rows, hung, todo, retried = [], [], list(zip(spec["batches"], spec["steps"])), set()
+    last = None
+    while todo:
+        sub = dict(spec, batches=[b for b, _ in todo], steps=[n for _, n in todo])
+        last = spawn(sub, timeout)
+        rows += last.get("rows", []) if last.get("ok") else []
+        done = {r["batch"] for r in rows}
+        h = last.get("hung")
+        if not last.get("ok") and not h:
+            break
+        before = len(todo)
+        todo = [(b, n) for b, n in todo if b not in done]
+        if not h and len(todo) == before:
+            break  # neither progress nor a reported hang: give up on the rest
+        if h:
+            print(f"    -> batch {h['batch']} hung after {h['after_s']:.0f} s"
+                  + (" again: giving up on it" if h["batch"] in retried else ": retrying once"), flush=True)
+            if h["batch"] in retried:
+                hung.append(h)
+                todo = [(b, n) for b, n in todo if b != h["batch"]]
+            retried.add(h["batch"])
+        elif not last.get("partial"):
+            break
+    if not rows and last is not None and not last.get("ok"):
+        return last
+    return dict(ok=True, rows=rows, hung=hung, spec=spec)
 
 
 def machine_info() -> dict:
@@ -591,7 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m experiments.benchmark", description=__doc__.split("\n")[0])
     p.add_argument("--sections", default=",".join(SECTIONS), help=f"comma list of {SECTIONS}")
     p.add_argument("--batches", default="1,64,1024,8192")
-    p.add_argument("--steps", default="2000,500,100,25", help="control steps (1 ms) per batch size")
+    p.add_argument("--steps", default="1000,250,50,20", help="control steps (1 ms) per batch size")
     p.add_argument("--dtypes", default="float32,float64")
     p.add_argument("--repeats", type=int, default=5, help="timed warm runs per figure (median)")
     p.add_argument("--budget", type=float, default=15.0, help="seconds of timed runs per figure (fewer repeats if longer)")
@@ -604,10 +666,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "closed loop takes ~5x longer to compile; pass '' to measure that)")
     p.add_argument("--xla-flags", default="", help="XLA_FLAGS of every other worker (default: XLA's defaults)")
     p.add_argument("--mujoco-batches", default="1,64,1024")
-    p.add_argument("--mujoco-steps", default="2000,500,100")
+    p.add_argument("--mujoco-steps", default="1000,250,50")
     p.add_argument("--pinocchio-states", type=int, default=2000)
     p.add_argument("--scipy-horizon", type=float, default=0.5, help="simulated seconds per SciPy rollout")
-    p.add_argument("--timeout", type=float, default=900.0, help="seconds per worker process")
+    p.add_argument("--timeout", type=float, default=480.0, help="seconds per worker process")
+    p.add_argument("--row-timeout", type=float, default=150.0,
+                   help="seconds without progress after which a throughput row counts as hung")
     p.add_argument("--quick", action="store_true", help="small sizes everywhere (smoke test)")
     p.add_argument("--out", default=os.path.join("results", "benchmark"))
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
@@ -629,7 +693,7 @@ def plan(args) -> list:
     if "throughput" in sections:
         for robot, ctrl in (("ups_pu", "hclsmc_observer"), ("rrc", "nn_tsmc")):
             for dt in args.dtypes.split(","):
-                specs.append(dict(task="throughput", robot=robot, controller=ctrl, dtype=dt,
+                specs.append(dict(task="throughput", robot=robot, controller=ctrl, dtype=dt, row_timeout_s=args.row_timeout,
                                   batches=_ints(args.batches), steps=_ints(args.steps), **common))
     if "profile" in sections:
         specs.append(dict(task="profile", dtype="float32", batch=64 if args.quick else 1024,
@@ -668,10 +732,10 @@ def main(argv=None) -> dict:
           f"load average {meta['load_before'][0]:.1f}", flush=True)
     results = []
     for i, spec in enumerate(specs):
-        label = ", ".join(f"{k}={v}" for k, v in spec.items() if k not in ("repeats", "budget_s"))
+        label = ", ".join(f"{k}={v}" for k, v in spec.items() if k not in ("repeats", "budget_s", "xla_flags"))
         print(f"[{i + 1}/{len(specs)}] {label}", flush=True)
-        results.append(spawn(spec, args.timeout))
-        r = results[-1]
+        r = spawn_throughput(spec, args.timeout) if spec["task"] == "throughput" else spawn(spec, args.timeout)
+        results.append(r)
         if not r.get("ok"):
             print(f"    -> {r.get('skipped') or r.get('error')}", flush=True)
     meta["load_after"] = os.getloadavg()
@@ -708,7 +772,13 @@ def summarize(results: list, meta: dict) -> dict:
             m["failures"].append(dict(task=spec.get("task"), spec=spec, reason=r.get("skipped") or r.get("error")))
             continue
         task = spec["task"]
+        if r.get("incomplete"):
+            m["failures"].append(dict(task=task, spec=spec, reason="incomplete: " + r["incomplete"]))
         if task == "throughput":
+            for h in r.get("hung", []):
+                m["failures"].append(dict(task=task, spec=dict(spec, batch=h["batch"]),
+                                          reason=f"batch {h['batch']} hung twice (no progress for {h['after_s']:.0f} s): "
+                                                 "jaxlib 0.10.2 batched-LAPACK thread-pool deadlock"))
             for row in r["rows"]:
                 m["throughput"].append(dict(robot=spec["robot"], controller=spec["controller"],
                                             dtype=spec["dtype"], **row))
@@ -901,7 +971,8 @@ def render_table(m: dict) -> str:
         L += ["## Not measured", ""]
         for f in m["failures"]:
             s = f["spec"]
-            what = ", ".join(f"{k}={s[k]}" for k in ("task", "robot", "controller", "dtype", "n_steps", "remat") if k in s)
+            what = ", ".join(f"{k}={s[k]}" for k in ("task", "robot", "controller", "dtype", "batch", "n_steps", "remat")
+                             if k in s)
             L.append(f"- {what}: {f['reason']}")
         L.append("")
     return "\n".join(L)
