@@ -179,7 +179,7 @@ def main(argv=None):
     problem = P.named_problem(args.robot, args.controller, sign_eps=0.01,
                               scenario_kwargs=dict(horizon=args.horizon, remat="segment"))
     tunable = list(problem.tunable or sorted(problem.constraints))
-    weights = objective.LossWeights(ise=1.0, stable=1.0, chatter=0.001, effort=0.01, saturation=10.0)
+    weights = objective.LossWeights(ise=1.0, stable=1.0, chatter=0.001, effort=0.01, saturation=1000.0)
     sampler = SamplerConfig(amplitude_scale=(0.5, 1.5), mismatch=0.1, initial_error=0.01)
     import importlib.util
 

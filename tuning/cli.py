@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-batch", type=int, default=32, help="held-out rollouts")
     p.add_argument("--lr", type=float, default=0.05)
     p.add_argument("--clip", type=float, default=1.0)
-    p.add_argument("--weights", default="ise=1,stable=1,chatter=0.001,effort=0.01,saturation=10",
+    p.add_argument("--weights", default="ise=1,stable=1,chatter=0.001,effort=0.01,saturation=1000",
                    help="loss weights name=value (ise, stable, chatter, effort: normalised by the starting "
                         "gains' values; saturation: excess over the actuator limit; diverged)")
     p.add_argument("--risk", default="mean", choices=["mean", "cvar"])
