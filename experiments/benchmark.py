@@ -182,14 +182,23 @@ def worker_throughput(spec: dict) -> dict:
         # XLA's intra-op pool and block on it; two such calls running at once on a 2-thread
         # pool can deadlock. A row that hangs is reported (and retried once by the parent).
         started = time.perf_counter()
+        done = threading.Event()
 
-        def hang(B=B, n=n, started=started):
-            _log(f"  batch {B}: no progress after {time.perf_counter() - started:.0f} s: reporting a hang")
-            _partial(dict(rows=rows, hung=dict(batch=B, n_steps=n, after_s=time.perf_counter() - started)))
-            os._exit(3)
+        def watch(B=B, n=n, started=started):
+            # deadlocked = every thread asleep: the process's CPU time stops advancing
+            last_cpu, last_t = time.process_time(), time.perf_counter()
+            while not done.wait(2.0):
+                now, cpu = time.perf_counter(), time.process_time()
+                if cpu - last_cpu > 0.05:
+                    last_cpu, last_t = cpu, now
+                idle, total = now - last_t, now - started
+                if idle > spec.get("idle_timeout_s", 20.0) or total > spec.get("row_timeout_s", 300.0):
+                    why = f"no CPU time for {idle:.0f} s" if idle > 20 else f"over {total:.0f} s"
+                    _log(f"  batch {B}: {why}: reporting a hang")
+                    _partial(dict(rows=rows, hung=dict(batch=B, n_steps=n, after_s=total, why=why)))
+                    os._exit(3)
 
-        watchdog = threading.Timer(spec.get("row_timeout_s", 300.0), hang)
-        watchdog.daemon = True
+        watchdog = threading.Thread(target=watch, daemon=True)
         watchdog.start()
         pr = _problem(spec["robot"], spec["controller"], n)
         batch = P.make_batch(pr, jax.random.PRNGKey(B), B, SamplerConfig())
@@ -205,7 +214,7 @@ def worker_throughput(spec: dict) -> dict:
                          steps_per_s=B * n / t["wall_s"], steps_per_cpu_s=B * n / max(t["cpu_s"], 1e-12),
                          diverged_fraction=float(jnp.mean(div)), mean_sq_error=float(jnp.mean(mse))))
         _log(f"  compile {info['trace_s'] + info['compile_s']:.1f} s, {rows[-1]['steps_per_s']:.3g} steps/s")
-        watchdog.cancel()
+        done.set()
         _partial(dict(rows=rows, backend=jax.default_backend(), devices=len(jax.devices())))
     return dict(rows=rows, backend=jax.default_backend(), devices=len(jax.devices()))
 
@@ -235,7 +244,8 @@ def worker_gradient(spec: dict) -> dict:
         box = {}
         t0 = time.perf_counter()
         rss = _peak_rss_of_call(lambda: box.setdefault("v", _block(compiled(theta))))  # also the warm-up
-        t = _timed(lambda: _block(compiled(theta)), spec["repeats"], min_repeats=1, budget_s=spec["budget_s"],
+        reps = spec["repeats"] * (3 if name == "forward" else 1)  # the forward is cheap: more repeats, less noise
+        t = _timed(lambda: _block(compiled(theta)), reps, min_repeats=1, budget_s=spec["budget_s"],
                    warm_s=time.perf_counter() - t0)
         _log(f"  {name}: {t['wall_s']:.3g} s per call")
         value = box["v"]
@@ -610,7 +620,7 @@ def spawn_throughput(spec: dict, timeout: float) -> dict:
         if not h and len(todo) == before:
             break  # neither progress nor a reported hang: give up on the rest
         if h:
-            print(f"    -> batch {h['batch']} hung after {h['after_s']:.0f} s"
+            print(f"    -> batch {h['batch']} hung ({h.get('why', '')}, after {h['after_s']:.0f} s)"
                   + (" again: giving up on it" if h["batch"] in retried else ": retrying once"), flush=True)
             if h["batch"] in retried:
                 hung.append(h)
@@ -636,7 +646,7 @@ def machine_info() -> dict:
     except OSError:
         pass
     versions = {}
-    for pkg in ("jax", "jaxlib", "numpy", "scipy", "optax", "mujoco", "pin"):
+    for pkg in ("jax", "jaxlib", "numpy", "scipy", "optax", "mujoco", "mujoco-core", "pin"):
         try:
             versions[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
@@ -777,8 +787,8 @@ def summarize(results: list, meta: dict) -> dict:
         if task == "throughput":
             for h in r.get("hung", []):
                 m["failures"].append(dict(task=task, spec=dict(spec, batch=h["batch"]),
-                                          reason=f"batch {h['batch']} hung twice (no progress for {h['after_s']:.0f} s): "
-                                                 "jaxlib 0.10.2 batched-LAPACK thread-pool deadlock"))
+                                          reason=f"batch {h['batch']} hung twice ({h.get('why', '')}): "
+                                                 "batched-LAPACK thread-pool deadlock of jaxlib 0.10"))
             for row in r["rows"]:
                 m["throughput"].append(dict(robot=spec["robot"], controller=spec["controller"],
                                             dtype=spec["dtype"], **row))
@@ -838,9 +848,11 @@ def targets(m: dict) -> list:
             tm = [x["grad"]["memory"].get("temp_size_in_bytes", np.nan) for x in g]
             growth = tm[-1] / tm[0]
             horizon = g[-1]["n_steps"] / g[0]["n_steps"]
-            out.append(dict(target=f"remat={remat}: memory sub-linear in the horizon (XLA temp grows "
-                                   f"{_fmt(growth)}× for {_fmt(horizon)}× the steps)",
-                            measured=growth, met=growth < horizon, factor=growth / horizon))
+            # sub-linear: well below proportional; √-growth is what nested checkpointing promises
+            bound = 2.0 * np.sqrt(horizon)
+            out.append(dict(target=f"remat={remat}: grad memory sub-linear in the horizon (XLA temp grows ≤ "
+                                   f"2·√{_fmt(horizon)} = {_fmt(bound)}× for {_fmt(horizon)}× the steps)",
+                            measured=growth, met=growth <= bound, factor=growth / bound))
     big = [g for g in m["gradient"] if g["n_steps"] >= 16000 and g["remat"] is not None]
     if big:
         mem = min(g["grad"]["memory"].get("temp_size_in_bytes", np.inf) for g in big)
@@ -881,6 +893,11 @@ def render_table(m: dict) -> str:
               "| scenario | controller | dtype | batch | steps (horizon) | compile [s] | robot-steps/s | "
               "steps/CPU-s | × MuJoCo | diverged |",
               "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        hung = [f for f in m["failures"] if "hung" in f["reason"]]
+        if hung:
+            L[-4] += (" Rows missing below hung (every thread asleep) twice: on this jaxlib, batched LAPACK "
+                      "calls (`jnp.linalg.solve`, `cholesky`, ... under vmap) fan out over XLA's intra-op pool "
+                      "and block on it, and two such kernels running at once exhaust a 2-thread pool.")
         for r in m["throughput"]:
             scen = "U (3UPS/PU)" if r["robot"] == "ups_pu" else "R (3-RRC)"
             L.append(f"| {scen} | {r['controller']} | {r['dtype']} | {r['batch']} | {r['n_steps']} "
@@ -908,7 +925,8 @@ def render_table(m: dict) -> str:
               "forward loss, batch " + str(m["gradient"][0]["batch"]) + f", {meta['args']['grad_dtype']}, "
               f"XLA_FLAGS='{m['gradient'][0].get('xla_flags', '')}'. "
               "Memory: XLA compiled memory analysis (temp buffers) and the peak RSS increase of the "
-              "worker process during one call.", "",
+              "worker process during one call. (With XLA's default CPU fusion emitters the backward pass "
+              "compiles several times slower; `--grad-xla-flags ''` measures that.)", "",
               "| horizon [steps] | remat | forward [s] | grad [s] | grad/forward | XLA temp fwd / grad [MiB] | "
               "peak RSS Δ fwd / grad [MiB] | compile fwd / grad [s] |",
               "|---:|---|---:|---:|---:|---:|---:|---:|"]
@@ -942,6 +960,12 @@ def render_table(m: dict) -> str:
             a, b = o64.get(r["batch"], {}), o32.get(r["batch"], {})
             L.append(f"| {r['batch']} | {r['n_steps']} | {_fmt(r['steps_per_s'])} | {_fmt(a.get('steps_per_s'))} | "
                      f"{_fmt(a.get('vs_mujoco'))} | {_fmt(b.get('steps_per_s'))} | {_fmt(b.get('vs_mujoco'))} |")
+        o32_1024 = o32.get(1024, {})
+        cl = _find(m["throughput"], robot="ups_pu", batch=1024, dtype="float32")
+        if o32_1024.get("steps_per_s") and cl:
+            L += ["", f"At batch 1024 (float32) our plant alone runs {_fmt(o32_1024['steps_per_s'])} steps/s, "
+                  f"the scenario-U closed loop {_fmt(cl['steps_per_s'])}: the controller and the loop "
+                  f"bookkeeping cost {_fmt(o32_1024['steps_per_s'] / cl['steps_per_s'])}× the plant."]
         L.append("")
     pn = m["pinocchio"]
     if pn:
