@@ -146,7 +146,7 @@ def batch():
     return samples, jax.tree_util.tree_map(np.asarray, _evaluate(_row_params(N_STATES), *samples))
 
 
-def _close(a, b, rtol=RTOL, atol=ATOL):
+def assert_close(a, b, rtol=RTOL, atol=ATOL):
     np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
 
 
@@ -160,39 +160,39 @@ def test_sanity_figures_of_models_md(batch):
     np.testing.assert_allclose(r["l"][i], [0.5225, 0.5108, 0.5167], atol=6e-5)
     np.testing.assert_allclose(r["static"][i], [21.2, 22.1, 21.6], atol=0.05)
     # and exactly what the reference says: J(x)ᵀ τ = G(x)
-    _close(r["J_ref"][i].T @ r["static"][i], r["bias_ref"][i])
+    assert_close(r["J_ref"][i].T @ r["static"][i], r["bias_ref"][i])
 
 
 def test_mass_matrix_against_euler_lagrange(batch):
     _, r = batch
-    _close(r["M"], r["M_ref"])
-    _close(r["M_screw"], r["M_ref"])
+    assert_close(r["M"], r["M_ref"])
+    assert_close(r["M_screw"], r["M_ref"])
 
 
 def test_bias_force_against_euler_lagrange(batch):
     _, r = batch
-    _close(r["bias"], r["bias_ref"])
-    _close(r["bias_screw"], r["bias_ref"])
+    assert_close(r["bias"], r["bias_ref"])
+    assert_close(r["bias_screw"], r["bias_ref"])
 
 
 def test_forward_dynamics_against_euler_lagrange(batch):
     """Includes the rows with leg friction (c = 5, 2) and with masses scaled by 0.9."""
     _, r = batch
-    _close(r["fd"], r["fd_ref"], rtol=1e-9, atol=1e-10)
+    assert_close(r["fd"], r["fd_ref"], rtol=1e-9, atol=1e-10)
 
 
 def test_kinematics_and_energy_against_reference(batch):
     _, r = batch
-    _close(r["l"], r["l_ref"])
-    _close(r["J"], r["J_ref"])
-    _close(r["T"], r["T_ref"])
-    _close(r["V"], r["V_ref"])
+    assert_close(r["l"], r["l_ref"])
+    assert_close(r["J"], r["J_ref"])
+    assert_close(r["T"], r["T_ref"])
+    assert_close(r["V"], r["V_ref"])
 
 
 def test_inverse_and_forward_dynamics_are_inverse(batch):
     (x, xd, xdd, tau, d), r = batch
-    _close(r["inv_fwd"], tau, rtol=1e-10, atol=1e-9)
-    _close(r["fwd_inv"], xdd, rtol=1e-10, atol=1e-9)
+    assert_close(r["inv_fwd"], tau, rtol=1e-10, atol=1e-9)
+    assert_close(r["fwd_inv"], xdd, rtol=1e-10, atol=1e-9)
 
 
 def test_mass_matrix_spd_over_workspace():
@@ -209,21 +209,21 @@ def test_mass_matrix_spd_over_workspace():
 def test_friction_enters_as_leg_force(batch):
     (x, xd, xdd, tau, d), r = batch
     i = ROWS["friction"]
-    _close(r["fd"][i], r["fd_nofric"][i], rtol=1e-12, atol=1e-12)  # −c l̇ on each actuator
+    assert_close(r["fd"][i], r["fd_nofric"][i], rtol=1e-12, atol=1e-12)  # −c l̇ on each actuator
     assert np.max(np.abs(r["fd"][i] - r["fd_nofric"][0 * i])) > 0  # sanity: rows differ
-    _close(r["inv_fwd"][i], tau[i], atol=1e-9)
+    assert_close(r["inv_fwd"][i], tau[i], atol=1e-9)
 
 
 def test_plant_protocol_is_consistent(batch):
     (x, xd, xdd, tau, d), r = batch
     i = ROWS["protocol"]  # leg friction 2 N s/m, modelled in h
-    _close(r["y"][i], x[i])
-    _close(r["yd"][i], xd[i])
-    _close(r["sdot"][i][:3], xd[i])
-    _close(r["cm_M"][i] @ r["sdot"][i][3:] + r["cm_h"][i], r["cm_B"][i] @ tau[i] + d[i], rtol=1e-10, atol=1e-10)
-    _close(r["cm_B"][i], r["J_ref"][i].T)
-    _close(r["leg_lengths"][i], r["l_ref"][i])
-    _close(r["leg_rates"][i], r["J_ref"][i] @ xd[i])
+    assert_close(r["y"][i], x[i])
+    assert_close(r["yd"][i], xd[i])
+    assert_close(r["sdot"][i][:3], xd[i])
+    assert_close(r["cm_M"][i] @ r["sdot"][i][3:] + r["cm_h"][i], r["cm_B"][i] @ tau[i] + d[i], rtol=1e-10, atol=1e-10)
+    assert_close(r["cm_B"][i], r["J_ref"][i].T)
+    assert_close(r["leg_lengths"][i], r["l_ref"][i])
+    assert_close(r["leg_rates"][i], r["J_ref"][i] @ xd[i])
 
 
 def test_scale_inertia(batch):
@@ -232,16 +232,16 @@ def test_scale_inertia(batch):
     p = ups_pu.scale_inertia(P, 0.9)
     assert np.isclose(float(p.mp), 0.9 * 2.5) and np.allclose(p.inertia_p, 0.9 * np.asarray(P.inertia_p))
     assert float(p.r_a) == float(P.r_a) and float(p.g) == float(P.g)
-    _close(r["M"][i], r["M_ref"][i])  # the reference got the scaled masses too
+    assert_close(r["M"][i], r["M_ref"][i])  # the reference got the scaled masses too
     M_nominal = jax.jit(ups_pu.mass_matrix)(P, x[i])
-    _close(r["M"][i], 0.9 * M_nominal)
+    assert_close(r["M"][i], 0.9 * M_nominal)
 
 
 def test_vmap_matches_single_samples(batch):
     (x, xd, xdd, tau, d), r = batch
     f = jax.jit(lambda *a: ups_pu.forward_dynamics(P, *a))
     for i in (5, 17, 30):
-        _close(r["fd"][i], f(x[i], xd[i], tau[i], d[i]), rtol=1e-13, atol=1e-13)
+        assert_close(r["fd"][i], f(x[i], xd[i], tau[i], d[i]), rtol=1e-13, atol=1e-13)
 
 
 # --------------------------------------------------------------------------
