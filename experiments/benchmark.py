@@ -259,12 +259,13 @@ def _closed_loop_inputs(horizon: float):
     """u_k (N, 3) of scenario U's closed loop (hclsmc_observer) and its disturbance signal."""
     import jax
 
+    from jaxrobot import robots
     from jaxrobot import scenarios as sc
     from jaxrobot.control import registry
 
-    scen = sc.scenario_u(horizon=horizon)
+    scen = robots.get("ups_pu").scenario(horizon=horizon)
     tr = jax.jit(lambda g: sc.run(scen, registry.make("hclsmc_observer"), g))(
-        registry.default_gains("hclsmc_observer", "ups_pu"))
+        robots.get("ups_pu").default_gains("hclsmc_observer"))
     return scen, np.asarray(tr.u)
 
 
@@ -439,11 +440,12 @@ def worker_scipy(spec: dict) -> dict:
     import scipy
 
     from experiments.peers import scipy_loop
+    from jaxrobot import robots
     from jaxrobot import scenarios as sc
     from jaxrobot.control import registry
 
     H = spec["horizon"]
-    gains = registry.default_gains("hclsmc_observer", "ups_pu")
+    gains = robots.get("ups_pu").default_gains("hclsmc_observer")
     _log(f"scipy: scenario U closed loop, {H} s, solve_ivp per control period")
     res = {}
 
@@ -451,7 +453,7 @@ def worker_scipy(spec: dict) -> dict:
         res["r"] = scipy_loop.rollout(gains, horizon=H)
 
     t_sp = _timed(run_scipy, spec["repeats"], min_repeats=1, budget_s=spec["budget_s"])
-    scen = sc.scenario_u(horizon=H)
+    scen = robots.get("ups_pu").scenario(horizon=H)
     ctrl = registry.make("hclsmc_observer")
     compiled, info = _compile(lambda g: sc.run(scen, ctrl, g), gains)
     t_ours = _timed(lambda: _block(compiled(gains)), spec["repeats"], budget_s=spec["budget_s"])

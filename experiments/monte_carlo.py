@@ -78,25 +78,11 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-# Per robot: nominal sampler settings and the actuator limit used for "saturated".
-# Horizons are the scenarios' own (4 s and 5 s). The seeds give no actuator
-# ratings; the limits are ASSUMED: 3UPS/PU 150 N per leg = 1.25 × the 120 N
-# peak-force budget the default gains were designed under
-# (jaxrobot.control.registry.UPS_PU_NOTES; static holding force ≈ 21 N);
-# 3-RRC 40 N·m per joint (the default laws' RMS torque is ≈ 3.3 N·m, their
-# initial peaks 8–36 N·m). "saturated" is re-derived from the stored peak force,
-# so ``--resume --u-limit X`` re-summarises a finished run without recomputing.
-ROBOT_DEFAULTS = {
-    "ups_pu": dict(initial_error=0.01, noise_y=1e-4, noise_yd=1e-3, u_limit=150.0),
-    "rrc": dict(initial_error=0.005, noise_y=1e-4, noise_yd=1e-3, u_limit=40.0),
-}
-UNITS = {"ups_pu": ("m", "rad", "rad"), "rrc": ("rad", "rad", "rad")}
-FORCE_UNIT = {"ups_pu": "N", "rrc": "N·m"}
-
+from jaxrobot import robots
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m experiments.monte_carlo", description=__doc__.split("\n")[0])
-    p.add_argument("--robot", default="ups_pu", choices=sorted(ROBOT_DEFAULTS))
+    p.add_argument("--robot", default="ups_pu", choices=list(robots.names()))
     p.add_argument("--samples", type=int, default=4096)
     p.add_argument("--chunk", type=int, default=256, help="samples per jitted chunk (rounded up to a multiple "
                    "of the device count); bounds memory at about chunk × steps × state size")
@@ -267,7 +253,7 @@ def plot_cdf(results: dict, path: str, robot: str) -> None:
         if x.size:
             ax.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=f"{label} ({x.size} samples)")
     ax.set_xscale("log")
-    ax.set_xlabel(f"stable-stage error max_i max_(t≥T/2) |e_i| [{' | '.join(sorted(set(UNITS[robot])))}]")
+    ax.set_xlabel(f"stable-stage error max_i max_(t≥T/2) |e_i| [{' | '.join(sorted(set(robots.get(robot).coordinate_units)))}]")
     ax.set_ylabel("fraction of non-diverged samples")
     ax.set_title(f"{robot}: CDF of the stable-stage error")
     ax.grid(True, which="both", alpha=0.3)
@@ -281,7 +267,7 @@ def plot_bands(results: dict, t_env: np.ndarray, path: str, robot: str) -> None:
     from jaxrobot import montecarlo as mc
 
     plt = _plt()
-    units = UNITS[robot]
+    units = robots.get(robot).coordinate_units
     n = len(units)
     fig, axes = plt.subplots(n, 1, figsize=(7, 2.3 * n), sharex=True)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -320,7 +306,7 @@ def plot_scatter(results: dict, path: str, robot: str) -> None:
                        marker="x", s=12, color="k")
     ax.set_yscale("log")
     ax.set_xlabel("true masses and inertias − nominal [%]")
-    ax.set_ylabel(f"stable-stage error [{' | '.join(sorted(set(UNITS[robot])))}]")
+    ax.set_ylabel(f"stable-stage error [{' | '.join(sorted(set(robots.get(robot).coordinate_units)))}]")
     ax.set_title(f"{robot}: stable-stage error vs inertia mismatch (× = diverged)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, markerscale=3, loc="upper left", bbox_to_anchor=(1.01, 1.0))
@@ -333,11 +319,9 @@ def plot_scatter(results: dict, path: str, robot: str) -> None:
 
 
 def _robot_controllers(robot: str) -> list[str]:
-    from jaxrobot.control import registry
-
-    names = [name for name, e in registry.CONTROLLERS.items() if robot in e.defaults]
+    names = list(robots.get(robot).controllers())
     if not names:
-        raise ValueError(f"no controller in the registry has default gains for robot {robot!r}")
+        raise ValueError(f"robot {robot!r} has no controller with default gains")
     return names
 
 
@@ -405,14 +389,14 @@ def main(argv=None) -> int:
         raise ValueError("--samples, --chunk and --n-time must be >= 1")
     if not 0 <= args.mismatch < 1:
         raise ValueError(f"--mismatch must be in [0, 1), got {args.mismatch}")
-    d = ROBOT_DEFAULTS[args.robot]
-    pick = lambda v, k: d[k] if v is None else v
-    initial_error, noise_y, noise_yd = pick(args.initial_error, "initial_error"), pick(args.noise_y, "noise_y"), \
-        pick(args.noise_yd, "noise_yd")
-    u_limit = pick(args.u_limit, "u_limit")
+    spec = robots.get(args.robot)
+    pick = lambda v, default: default if v is None else v
+    initial_error = pick(args.initial_error, spec.initial_error)
+    noise_y, noise_yd = pick(args.noise_y, spec.noise_std[0]), pick(args.noise_yd, spec.noise_std[1])
+    u_limit = pick(args.u_limit, float(np.max(spec.limits())))
     sampler = sc.SamplerConfig(amplitude_scale=_pair(args.amplitude, "--amplitude"),
                                omega_range=_pair(args.omega, "--omega"), mismatch=args.mismatch,
-                               initial_error=initial_error, noise_std=((noise_y,) * 3, (noise_yd,) * 3))
+                               initial_error=initial_error, noise_std=((noise_y,) * spec.n, (noise_yd,) * spec.n))
     cfg = mc.MCConfig(sampler=sampler, u_limit=u_limit, n_time=args.n_time)
     out = args.out or os.path.join("results", "monte_carlo", args.robot)
     entries = _entries(args)
@@ -431,7 +415,7 @@ def main(argv=None) -> int:
                      mismatch=sampler.mismatch, initial_error=initial_error, noise_std_y=noise_y,
                      noise_std_yd=noise_yd, harmonics=sampler.harmonics,
                      nominal_amplitude=np.asarray(entries[0]["problem"].nominal_amplitude).tolist()),
-        u_limit=u_limit, u_limit_unit=FORCE_UNIT[args.robot], n_time=args.n_time,
+        u_limit=u_limit, u_limit_unit=spec.actuator_unit, n_time=args.n_time,
         stable_stage="t >= T/2", precision="float32" if args.float32 else "float64",
         devices=n_dev, platform=jax.devices()[0].platform, processes=jax.process_count(),
         xla_flags=os.environ.get("XLA_FLAGS", ""),
@@ -478,14 +462,14 @@ def main(argv=None) -> int:
             robot=args.robot, config=config,
             definitions=dict(
                 stable_error_max="max over coordinates and over t >= T/2 of |e_i| (mixed units: "
-                                 + " | ".join(UNITS[args.robot]) + ")",
+                                 + " | ".join(spec.coordinate_units) + ")",
                 stable_error="per coordinate max over t >= T/2 of |e_i|",
                 chattering="total variation of u per second over t >= T/2, mean over inputs ["
-                           + FORCE_UNIT[args.robot] + "/s]",
+                           + spec.actuator_unit + "/s]",
                 hf_fraction=f"fraction of the energy of du/dt above {cfg.hf_cutoff} Hz over t >= T/2",
-                peak_force=f"max over t and inputs of |u_i| [{FORCE_UNIT[args.robot]}]",
-                rms_force=f"RMS of u over t and inputs [{FORCE_UNIT[args.robot]}]",
-                saturated=f"peak_force > u_limit = {u_limit} {FORCE_UNIT[args.robot]} (u is not clipped)",
+                peak_force=f"max over t and inputs of |u_i| [{spec.actuator_unit}]",
+                rms_force=f"RMS of u over t and inputs [{spec.actuator_unit}]",
+                saturated=f"peak_force > u_limit = {u_limit} {spec.actuator_unit} (u is not clipped)",
                 diverged="simulator flag: state non-finite or |state| > 1e6; counted, excluded from statistics",
             ),
             controllers=summaries, figures=figures, timing=timing)

@@ -69,8 +69,9 @@ from experiments.common import json_float as _f, json_list as _l, pyplot as _plt
 from experiments.common import to_numpy as _np, write_json as _write_json
 from tuning.transforms import gains_to_json as _gains_dict
 from jaxrobot import metrics as M
+from jaxrobot import robots
 from jaxrobot.control import registry
-from jaxrobot.scenarios import scenario_r
+from jaxrobot.robots.rrc import scenario_r
 from jaxrobot.sim import check_simulation, simulate
 
 ROBOT = "rrc"
@@ -108,7 +109,7 @@ class Config:
         self.has_sign = self.registry_name != "ctc"
         self.sign_eps = None if (exact or not self.has_sign) else float(sign_eps)
         self.has_network = self.registry_name == "nn_tsmc"
-        self.gains = registry.default_gains(self.registry_name, ROBOT)
+        self.gains = robots.get(ROBOT).default_gains(self.registry_name)
         # NTSMC is simulated by the NN-TSMC function with the learning rates at zero (exactly the same law)
         self.structure = "ctc" if self.registry_name == "ctc" else "nn_tsmc"
         self.sim_gains = self.gains
@@ -590,7 +591,7 @@ def run_experiment(out_dir: str, configs=CONFIGS, horizon: float = 5.0, dt: floa
                            "were tuned with (damping of the (s, W) loop depends on eps); it gives the ~3x better "
                            "force estimate and the chattering-free torque the seed describes. *_exact_sign: the "
                            "papers' sign(s); ctc has no sign."),
-        gains="jaxrobot.control.registry.default_gains(name, 'rrc'); tuning notes in jaxrobot.control.nn_tsmc",
+        gains="jaxrobot.robots.get('rrc').default_gains(name); how they were chosen: docs/default_gains.md",
         definitions=dict(
             stable_max_error="max_{t >= T/2} |e_i|, e = theta1 - theta1_d of the true plant, per driving angle [rad]",
             rms_error="RMS of e_i over the whole run [rad]; stable_rms_error: over t >= T/2",

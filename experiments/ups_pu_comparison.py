@@ -5,7 +5,7 @@
     python -m experiments.ups_pu_comparison --noise-y 1e-6 1e-5 1e-5 --noise-seed 0
 
 Six configurations (MODELS.md §3) with the registry's default gains for robot
-``"ups_pu"`` (tuning protocol: ``jaxrobot.control.registry.UPS_PU_NOTES``) on
+``"ups_pu"`` (tuning protocol: docs/default_gains.md) on
 scenario U (MODELS.md §4), ``sign`` exact as in the papers (``sign_eps = None``;
 only STSMC contains a ``sign``): ``hclsmc_observer``, ``hclsmc``, ``ctc``,
 ``pd_ff``, ``fsmc``, ``stsmc``. One jitted simulation per controller, reused
@@ -72,9 +72,10 @@ import numpy as np
 from experiments.common import json_float as _f, json_list as _l, pyplot as _plt, sci as _e
 from experiments.common import to_numpy as _np, write_json as _write_json
 from jaxrobot import metrics as M
+from jaxrobot import robots
 from jaxrobot.control import registry
 from jaxrobot.robots import ups_pu
-from jaxrobot.scenarios import scenario_u
+from jaxrobot.robots.ups_pu import scenario_u
 from jaxrobot.sim import check_simulation, simulate
 from tuning.transforms import gains_to_json as _gains_dict
 
@@ -500,7 +501,7 @@ def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, 
 
     clean, noisy, trajs, noisy_trajs, D_all, timing = {}, {}, {}, {}, {}, {}
     for name in controllers:
-        gains = registry.default_gains(name, ROBOT)
+        gains = robots.get(ROBOT).default_gains(name)
         controller, sim = make_simulator(sc, name)
         controller.validate(gains)
         t0 = time.perf_counter()
@@ -540,7 +541,7 @@ def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, 
         scenario="U (MODELS.md §4)", robot=ROBOT,
         config=dict(horizon=horizon, dt=dt, substeps=substeps, stable_stage_start=horizon / 2),
         sign="exact (sign_eps = null): jnp.sign in STSMC, as in the papers; the other laws contain no sign",
-        gains="jaxrobot.control.registry.default_gains(name, 'ups_pu'); tuning protocol in registry.UPS_PU_NOTES",
+        gains="jaxrobot.robots.get('ups_pu').default_gains(name); tuning protocol in docs/default_gains.md",
         definitions=dict(
             stable_max_error="max_{t >= T/2} |e_i|, e = y - y_d of the true plant, per coordinate (z [m], α, β [rad])",
             rms_error="RMS of e_i over the whole run, per coordinate",

@@ -1,4 +1,4 @@
-"""Reference signals, disturbances, the two reference scenarios and batch samplers.
+"""Reference signals, disturbances, the scenario type and batch samplers.
 
 Signals are ``jax.tree_util.Partial`` objects: callables ``t -> value`` whose
 parameters are pytree leaves. They can be passed through ``jit`` (the function
@@ -6,8 +6,9 @@ is static, so no recompilation when only the numbers change) and batched with
 ``vmap`` (a batch of disturbances is one Partial with a leading axis on its
 leaves).
 
-Scenario U (3UPS/PU) and scenario R (3-RRC) are MODELS.md §4; every number is
-a keyword argument. Samplers draw batches of disturbances, mass mismatches,
+The reference scenarios of MODELS.md §4 live with their robots
+(``jaxrobot.robots.get(name).scenario()``; scenario U in ``robots/ups_pu.py``,
+scenario R in ``robots/rrc.py``), every number a keyword argument. Samplers draw batches of disturbances, mass mismatches,
 initial errors and measurement noise from an explicit ``jax.random`` key.
 """
 from __future__ import annotations
@@ -110,91 +111,6 @@ def run(scenario: Scenario, controller, gains, **overrides):
     sc = scenario._replace(**overrides)
     return simulate(sc.plant, controller, gains, sc.plant_params, sc.model_params, sc.state0,
                     sc.reference, sc.disturbance, sc.config)
-
-
-def scenario_u(
-    horizon: float = 4.0,
-    dt: float = 1e-3,
-    substeps: int = 1,
-    x0=(0.48, 0.05, 0.10),
-    ref_offset=(0.50, 0.0, 0.0),
-    ref_amplitude=(0.04, 0.15, 0.15),
-    ref_omega=np.pi,
-    ref_phase=(0.0, 0.0, np.pi / 2),
-    dist_amplitude=(2.0, 0.1, 0.1),
-    dist_omega=2 * np.pi,
-    dist_phase=(0.0, 1.0, np.pi / 2),
-    leg_friction: float = 5.0,
-    model_scale: float = 0.9,
-    remat: Optional[str] = None,
-) -> Scenario:
-    """Scenario U of MODELS.md §4 (3UPS/PU, 4 s, initial error, unknown
-    disturbance and leg friction, controller model with masses × 0.9)."""
-    from jaxrobot.robots import ups_pu
-
-    nominal = ups_pu.default_params()
-    plant_params = nominal._replace(leg_friction=jnp.asarray(leg_friction, dtype=float))
-    model_params = ups_pu.scale_inertia(nominal._replace(leg_friction=jnp.asarray(0.0)), model_scale)
-    x0 = jnp.asarray(x0, dtype=float)
-    return Scenario(
-        plant=ups_pu.plant,
-        plant_params=plant_params,
-        model_params=model_params,
-        state0=ups_pu.plant.init_state(plant_params, x0, jnp.zeros(3)),
-        reference=sinusoid_reference(ref_offset, ref_amplitude, ref_omega, ref_phase),
-        disturbance=harmonic_disturbance(dist_amplitude, dist_omega, dist_phase),
-        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat),
-    )
-
-
-def _rrc_actuated_angles(params, p):
-    from jaxrobot.robots import rrc
-
-    return rrc.inverse_kinematics(params, p)[jnp.array([0, 2, 4])]
-
-
-def scenario_r(
-    horizon: float = 5.0,
-    dt: float = 1e-3,
-    substeps: int = 1,
-    p_offset=(0.0, -0.04, 0.0),
-    p_amplitude=(0.04, 0.04, 0.03),
-    p_omega=(np.pi, np.pi, 2 * np.pi),
-    p_phase=(0.0, np.pi / 2, 0.0),
-    p0=(0.0, 0.0, 0.0),
-    friction: bool = True,
-    model_scale: float = 1.0,
-    remat: Optional[str] = None,
-) -> Scenario:
-    """Scenario R of MODELS.md §4 (3-RRC, 5 s, C-joint friction unknown to the
-    controller, reference θ1_d(t) from the inverse kinematics of p_d(t))."""
-    from jaxrobot.robots import rrc
-
-    nominal = rrc.default_params()
-    plant_params = nominal if friction else rrc.without_friction(nominal)
-    model_params = rrc.scale_inertia(rrc.without_friction(nominal), model_scale)
-    path = sinusoid_reference(p_offset, p_amplitude, p_omega, p_phase)
-    q0 = rrc.inverse_kinematics(plant_params, jnp.asarray(p0, dtype=float))
-    theta0 = q0[jnp.array([0, 2, 4])]
-    return Scenario(
-        plant=rrc.plant,
-        plant_params=plant_params,
-        model_params=model_params,
-        state0=rrc.plant.init_state(plant_params, theta0, jnp.zeros(3)),
-        reference=mapped_reference(_rrc_actuated_angles, plant_params, path),
-        disturbance=None,
-        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat),
-    )
-
-
-SCENARIOS = {"ups_pu": scenario_u, "rrc": scenario_r}
-
-
-def get_scenario(robot: str, **kwargs) -> Scenario:
-    """The reference scenario of a robot by name (``"ups_pu"`` or ``"rrc"``)."""
-    if robot not in SCENARIOS:
-        raise ValueError(f"unknown robot {robot!r}; known: {sorted(SCENARIOS)}")
-    return SCENARIOS[robot](**kwargs)
 
 
 # --------------------------------------------------------------------------

@@ -8,6 +8,7 @@ import jax.scipy.linalg as jsl
 import numpy as np
 import pytest
 
+from jaxrobot import robots
 from jaxrobot.control import fsmc as fsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.control.base import Observation, Reference
@@ -37,7 +38,7 @@ def _state0():
 @pytest.mark.parametrize("name", NAMES)
 def test_tracks_with_exact_model(name):
     ctrl = registry.make(name)
-    gains = registry.default_gains(name, "generic")
+    gains = registry.default_gains(name)
     ctrl.validate(gains)
     cfg = SimConfig(dt=1e-3, horizon=2.5)
     tr = simulate(linear.plant, ctrl, gains, PLANT, PLANT, _state0(), REF, None, cfg)
@@ -263,8 +264,7 @@ def test_registry_names_and_lookups():
         assert names == registry.default_gains(name)._fields
         cons = registry.constraints(name)
         assert set(cons) == set(names)
-        for robot in ("generic", "ups_pu"):
-            g = registry.default_gains(name, robot)
+        for g in (registry.default_gains(name), robots.get("ups_pu").default_gains(name)):
             registry.make(name).validate(g)
             for field, spec in cons.items():
                 v = np.asarray(getattr(g, field))
@@ -276,9 +276,7 @@ def test_registry_names_and_lookups():
     with pytest.raises(ValueError, match="nosuch"):
         registry.make("nosuch")
     with pytest.raises(ValueError, match="nosuch"):
-        registry.default_gains("nosuch", "ups_pu")
-    with pytest.raises(ValueError, match="mars_rover"):
-        registry.default_gains("ctc", "mars_rover")
+        registry.default_gains("nosuch")
     with pytest.raises(ValueError, match="nosuch"):
         registry.gain_names("nosuch")
     with pytest.raises(ValueError, match="nosuch"):
@@ -286,17 +284,17 @@ def test_registry_names_and_lookups():
 
 
 def test_registry_register_new_entry():
-    entry = registry.CONTROLLERS["ctc"]._replace(defaults={"rrc_test": registry.CONTROLLERS["ctc"].defaults["generic"]})
+    entry = registry.CONTROLLERS["ctc"]
     with pytest.raises(ValueError, match="already registered"):
         registry.register("ctc", entry)
     with pytest.raises(ValueError, match="constraints"):
         registry.register("tmp_bad", entry._replace(constraints={"kp": ("positive",)}))
+    with pytest.raises(ValueError, match="generic"):
+        registry.register("tmp_bad", entry._replace(generic=None))
     try:
         registry.register("tmp_ctc", entry)
-        assert "rrc_test" in registry.robots()
+        assert registry.default_gains("tmp_ctc")._fields == registry.gain_names("ctc")
         registry.make("tmp_ctc")
-        # a controller without defaults for a known robot falls back to "generic"
-        assert registry.default_gains("hclsmc", "rrc_test")._fields == registry.gain_names("hclsmc")
     finally:
         registry.CONTROLLERS.pop("tmp_ctc", None)
         registry.CONTROLLERS.pop("tmp_bad", None)

@@ -10,13 +10,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrobot import scenarios
+from jaxrobot import robots, scenarios
 from jaxrobot.control import nn_tsmc as nt
 from jaxrobot.control import rbf
 from jaxrobot.control.base import Observation, Reference
 from jaxrobot.plant import ControlModel, Plant
 from jaxrobot.robots import linear
 from jaxrobot.sim import SimConfig, simulate
+
+
+def rrc_gains():
+    return robots.get("rrc").default_gains("nn_tsmc")
 
 # --------------------------------------------------------------------------
 # A coupled linear plant with a friction-like force f(ẏ) the controller does not know:
@@ -258,8 +262,8 @@ def test_ntsmc_is_nn_tsmc_without_adaptation():
 def test_scenario_r_network_reduces_force_and_tracking_error():
     """Scenario R (0.8 s): default gains vs the same law with learning switched
     off (Γ_w = γ_K = 0, which is NTSMC, see the test above); one compilation."""
-    sc = scenarios.scenario_r(horizon=0.8)
-    g = nt.default_gains()
+    sc = robots.get("rrc").scenario(horizon=0.8)
+    g = rrc_gains()
     off = g._replace(gamma_w=jnp.zeros_like(g.gamma_w), gamma_k=jnp.zeros_like(g.gamma_k))
     ctrl = nt.nn_tsmc(sign_eps=1e-3)
     tr = jax.jit(jax.vmap(lambda gg: scenarios.run(sc, ctrl, gg)))(_stack([g, off]))
@@ -355,7 +359,7 @@ def test_closed_loop_gradient_matches_central_differences():
 
 
 def _bad(**kw):
-    return nt.default_gains()._replace(**kw)
+    return rrc_gains()._replace(**kw)
 
 
 @pytest.mark.parametrize(
@@ -371,8 +375,8 @@ def _bad(**kw):
         (_bad(gamma_w=jnp.asarray(0.0)), "gamma_w"),
         (_bad(gamma_k=jnp.asarray(-1.0)), "gamma_k"),
         (_bad(sigma=jnp.asarray(-0.1)), "sigma"),
-        (_bad(widths=-nt.default_gains().widths), "widths"),
-        (_bad(widths=nt.default_gains().widths[:-1]), "widths"),
+        (_bad(widths=-rrc_gains().widths), "widths"),
+        (_bad(widths=rrc_gains().widths[:-1]), "widths"),
         (_bad(centres=jnp.zeros((125, 5))), "centres"),
         (_bad(centres=jnp.full((125, 6), jnp.nan)), "centres"),
         (_bad(in_scale=jnp.ones(3)), "in_scale"),
@@ -386,17 +390,16 @@ def test_invalid_gains_raise(gains, name):
 
 
 def test_default_gains_are_valid_and_registered():
-    nt.validate(nt.default_gains())
-    nt.nn_tsmc().validate(nt.default_gains())
-    nt.ntsmc().validate(nt.default_gains())
+    nt.validate(rrc_gains())
+    nt.nn_tsmc().validate(rrc_gains())
+    nt.ntsmc().validate(rrc_gains())
     with pytest.raises(ValueError, match="inputs"):
         nt.nn_tsmc(inputs="velocity")
     from jaxrobot.control import registry
 
     for name in ("nn_tsmc", "ntsmc"):
-        for robot in ("rrc", "generic"):
-            g = registry.default_gains(name, robot)
+        for g in (robots.get("rrc").default_gains(name), registry.default_gains(name)):
             registry.make(name).validate(g)
             cons = registry.constraints(name)
             assert set(cons) == set(g._fields)
-    assert registry.default_gains("ctc", "rrc").kp.shape == (3,)
+    assert robots.get("rrc").default_gains("ctc").kp.shape == (3,)

@@ -18,6 +18,7 @@ import time
 import jax
 import numpy as np
 
+from jaxrobot import robots
 from jaxrobot.scenarios import SamplerConfig
 from tuning import objective, problem as P, report, trainer, transforms
 
@@ -42,16 +43,9 @@ def parse_weights(text: str) -> objective.LossWeights:
     return w
 
 
-DEFAULTS = {
-    # robot: (train horizon [s], sampler). Horizon: the scenario's own.
-    "ups_pu": dict(initial_error=0.01),
-    "rrc": dict(initial_error=0.005),
-}
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m tuning", description=__doc__.split("\n")[0])
-    p.add_argument("--robot", default="ups_pu", help=f"one of {list(P.ROBOTS)}")
+    p.add_argument("--robot", default="ups_pu", help=f"one of {list(robots.names())}")
     p.add_argument("--controller", default="hclsmc_observer", help="a jaxrobot.control.registry name")
     p.add_argument("--tune", default="", help="comma-separated gains to tune (default: the registry's default_tunable)")
     p.add_argument("--iterations", type=int, default=30)
@@ -95,8 +89,7 @@ def main(argv=None) -> int:
     weights = parse_weights(args.weights)
     if args.batch < 1 or args.eval_batch < 1:
         raise ValueError("--batch and --eval-batch must be >= 1")
-    if args.robot not in P.ROBOTS:
-        raise ValueError(f"unknown robot {args.robot!r}; known: {list(P.ROBOTS)}")
+    spec = robots.get(args.robot)
     out = args.out or os.path.join("results", "tuning", f"{args.robot}-{args.controller}")
     os.makedirs(out, exist_ok=True)
     sign_eps = None if args.sign_eps == 0 else args.sign_eps
@@ -110,7 +103,8 @@ def main(argv=None) -> int:
     tunable = [s for s in args.tune.split(",") if s] or list(train_problem.tunable or sorted(train_problem.constraints))
     transforms.check_tunable(train_problem.base_gains, tunable, train_problem.constraints)
 
-    sampler = SamplerConfig(amplitude_scale=(0.5, 1.5), mismatch=args.mismatch, **DEFAULTS[args.robot])
+    sampler = SamplerConfig(amplitude_scale=(0.5, 1.5), mismatch=args.mismatch,
+                            initial_error=spec.initial_error)
     k_train, k_eval = jax.random.split(jax.random.PRNGKey(args.seed))
     train_batch = P.make_batch(train_problem, k_train, args.batch, sampler)
     eval_batch = P.make_batch(eval_problem, k_eval, args.eval_batch, sampler)
@@ -165,7 +159,7 @@ def main(argv=None) -> int:
     ))
     title = f"{args.controller} on {args.robot}"
     report.plot_loss(state.history, os.path.join(out, "loss_curve.png"), title)
-    units = {"ups_pu": ("[m]", "[rad]", "[rad]"), "rrc": ("[rad]", "[rad]", "[rad]")}[args.robot]
+    units = tuple(f"[{u}]" for u in spec.coordinate_units)
     report.plot_before_after(before_trajs, after_trajs, os.path.join(out, "errors_before_after.png"),
                              f"{title}: held-out |e| before vs after tuning", units)
     print(f"before: mean stable error {before['mean_stable_error']:.3e}, p95 {before['p95_stable_error']:.3e}")

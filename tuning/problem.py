@@ -12,7 +12,9 @@ from typing import Any, Callable, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 
+from jaxrobot import robots
 from jaxrobot import scenarios as sc
+from jaxrobot.control import registry
 from jaxrobot.control.base import Controller
 from jaxrobot.sim import simulate
 
@@ -73,25 +75,6 @@ def take(batch: Batch, idx) -> Batch:
 # --------------------------------------------------------------------------
 # Named problems (the CLI's --robot / --controller).
 
-ROBOTS = ("ups_pu", "rrc")
-
-
-def _robot(robot: str):
-    if robot == "ups_pu":
-        from jaxrobot.robots import ups_pu
-
-        # Nominal disturbance of scenario U; errors in m and rad are comparable
-        # (the reference swings 0.04 m and 0.15 rad), leg forces ~ 25 N.
-        # Actuator limit 150 N: 1.25 × the 120 N peak budget the default gains were designed to.
-        return ups_pu.scale_inertia, jnp.array([2.0, 0.1, 0.1]), 1.0, 25.0, 150.0
-    if robot == "rrc":
-        from jaxrobot.robots import rrc
-
-        # Scenario R has no external disturbance; robustness batches add a small
-        # torque disturbance on the driving joints [N·m].
-        return rrc.scale_inertia, jnp.array([0.2, 0.2, 0.2]), 1.0, 1.0, 40.0
-    raise ValueError(f"unknown robot {robot!r}; known: {list(ROBOTS)}")
-
 
 def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.01,
                   scenario_kwargs: Optional[dict] = None, gains: Any = None) -> Problem:
@@ -100,14 +83,13 @@ def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.
     ``sign_eps`` smooths ``sign`` for useful gradients (None: exact sign).
     ``gains`` overrides the registry's default starting gains.
     """
-    from jaxrobot.control import registry
-
-    scale_inertia, amp, e_scale, u_scale, u_limit = _robot(robot)
+    spec = robots.get(robot)
     if controller not in registry.CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; known: {sorted(registry.CONTROLLERS)}")
     ctrl = registry.make(controller, sign_eps=sign_eps)
-    base = registry.default_gains(controller, robot) if gains is None else gains
+    base = spec.default_gains(controller) if gains is None else gains
     ctrl.validate(base)
-    scenario = sc.get_scenario(robot, **(scenario_kwargs or {}))
-    return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), scale_inertia, amp, e_scale, u_scale,
-                   registry.default_tunable(controller), u_limit)
+    scenario = spec.scenario(**(scenario_kwargs or {}))
+    return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), spec.scale_inertia,
+                   jnp.asarray(spec.disturbance_amplitude, dtype=float), spec.error_scale, spec.effort_scale,
+                   registry.default_tunable(controller), jnp.asarray(spec.actuator_limit, dtype=float))

@@ -12,7 +12,7 @@ Default gains for scenario U: ω = (34, 58, 58) rad/s for (z, α, β), the
 largest that keeps the peak leg force at ≈ 120 N (it grows like ω² from the
 initial error; (40, 60) gives 142 N); stable-stage max |e| ≈ (1.5, 1.2, 1.3)e-3,
 limited by ``δ/ω²`` (lumped δ ≈ 1 m/s² in z from the 10 % gravity mismatch).
-Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
+Tuning protocol shared by all controllers: docs/default_gains.md.
 """
 from __future__ import annotations
 

@@ -33,7 +33,7 @@ a = K_f/φ_s = 200 /s, b = K_f/φ_d = 0.2. In the linear region the error is
 reaching speed (10 → 20 (z) halved the time to 1e-3, peak force 94 N);
 b = 0.05 vs 0.2 made no difference. Measured: stable-stage max |e| ≈
 (0.9, 1.0, 1.1)e-4, max |s| ≈ 0.02 on the stable stage.
-Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
+Tuning protocol shared by all controllers: docs/default_gains.md.
 """
 from __future__ import annotations
 

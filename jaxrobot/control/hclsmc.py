@@ -30,7 +30,7 @@ c = 1600 changed nothing. Measured on scenario U (stable-stage max |e|):
 ≈ (1.9, 4.4, 4.3)e-5 without, (0.5, 1.3, 1.3)e-6 with the observer, peak leg
 force 121 N. Because sinh grows fast, keep ``R(s)/s · dt`` well below 1 over the
 range of |s| a run visits (the explicit sampled loop diverges otherwise).
-Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
+Tuning protocol shared by all controllers: docs/default_gains.md.
 """
 from __future__ import annotations
 

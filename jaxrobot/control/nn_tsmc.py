@@ -181,17 +181,6 @@ def make_gains(
     )
 
 
-def default_gains() -> NNTSMCGains:
-    """Hand-tuned gains for the 3-RRC, scenario R (see "Tuning" in the module docstring)."""
-    return make_gains(n=3, gamma=10.0, ratio=21.0 / 19.0, gamma_w=5e4, sigma=2e-5, gamma_k=10.0, k0=4.0,
-                      counts=(1, 1, 1, 5, 5, 5), width=1.0, in_scale=(1.0, 1.0, 1.0, 0.7, 0.45, 0.45))
-
-
-def ntsmc_default_gains() -> NNTSMCGains:
-    """Scenario-R gains for plain NTSMC: K̂ = 8 rad/s² > |M⁻¹ Tᵀ C| ≈ 5 rad/s² (no network to help)."""
-    return default_gains()._replace(k0=jnp.full((3,), 8.0))
-
-
 def generic_gains(n: int = 3) -> NNTSMCGains:
     """Gains for unit-mass double integrators (the linear test plant), same design rules."""
     return make_gains(n=n, gamma=10.0, ratio=21.0 / 19.0, gamma_w=1e6, sigma=1e-6, gamma_k=10.0, k0=2.0,

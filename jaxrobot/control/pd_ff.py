@@ -15,7 +15,7 @@ Default gains for scenario U: the CTC bandwidths ω = (34, 58, 58) rad/s with
 m = 0.9·diag M(home) = (5.72, 0.0344, 0.0339) (what the designer's model
 says); peak leg force 119 N, stable-stage max |e| ≈ (1.5, 1.2, 1.3)e-3 — the same
 as CTC here because M(y) hardly changes over the workspace used.
-Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
+Tuning protocol shared by all controllers: docs/default_gains.md.
 """
 from __future__ import annotations
 

@@ -22,7 +22,7 @@ input's total variation; λ = 100–200 changed the error little (it is set by t
 sampling, s = O(dt²)). Measured: stable-stage max |e| ≈ (0.9, 4.5, 4.3)e-7,
 peak leg force 43 N, residual switching visible as 80 % of the energy of u̇
 above 50 Hz (total variation ≈ 2× the smooth laws').
-Tuning protocol shared by all controllers: ``registry.UPS_PU_NOTES``.
+Tuning protocol shared by all controllers: docs/default_gains.md.
 """
 from __future__ import annotations
 

@@ -1,0 +1,46 @@
+"""Robots by name: ``jaxrobot.robots.get("ups_pu")`` gives its :class:`RobotSpec`.
+
+Adding a robot is one module that defines ``SPEC`` (a :class:`RobotSpec`)
+and one line in ``_MODULES`` below, or a call to :func:`register` at run time.
+Modules are imported on first use, so ``import jaxrobot`` stays cheap.
+"""
+from __future__ import annotations
+
+import importlib
+
+from jaxrobot.robots.spec import RobotSpec, check_spec
+
+_MODULES = {
+    "ups_pu": "jaxrobot.robots.ups_pu",  # 3UPS/PU, seed 000, scenario U
+    "rrc": "jaxrobot.robots.rrc",  # 3-RRC, seed 001, scenario R
+    "linear": "jaxrobot.robots.linear",  # unit-mass double integrators (tests, examples)
+}
+_SPECS: dict[str, RobotSpec] = {}
+
+
+def names() -> tuple[str, ...]:
+    """Names of every known robot."""
+    return tuple(dict.fromkeys([*_MODULES, *_SPECS]))
+
+
+def get(name: str) -> RobotSpec:
+    """The spec of robot ``name``; ``ValueError`` naming the known robots otherwise."""
+    if name in _SPECS:
+        return _SPECS[name]
+    if name not in _MODULES:
+        raise ValueError(f"unknown robot {name!r}; known: {list(names())}")
+    spec = importlib.import_module(_MODULES[name]).SPEC
+    check_spec(spec)
+    _SPECS[name] = spec
+    return spec
+
+
+def register(spec: RobotSpec, overwrite: bool = False) -> None:
+    """Add a robot at run time (e.g. one built from a description)."""
+    check_spec(spec)
+    if spec.name in names() and not overwrite:
+        raise ValueError(f"robot {spec.name!r} is already registered (pass overwrite=True to replace it)")
+    _SPECS[spec.name] = spec
+
+
+__all__ = ["RobotSpec", "check_spec", "get", "names", "register"]

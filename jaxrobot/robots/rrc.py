@@ -49,15 +49,20 @@ gradient (one Newton step from the stop-gradient solution).
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import block_diag
 
+from jaxrobot import scenarios as sc
 from jaxrobot.constraints import baumgarte_rhs, project_position_velocity, udwadia_kalaba
+from jaxrobot.control import nn_tsmc as nn_tsmc_lib
+from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
+from jaxrobot.robots.spec import RobotSpec
+from jaxrobot.sim import SimConfig
 
 Array = Any
 
@@ -496,4 +501,89 @@ def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
 plant = Plant(
     dynamics=dynamics, output=output, control_model=reduced_model, init_state=init_state,
     extras=extras, project=project,
+)
+
+
+# --------------------------------------------------------------------------
+# Scenario R and the robot's spec.
+
+
+def scenario_r(
+    horizon: float = 5.0,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    p_offset=(0.0, -0.04, 0.0),
+    p_amplitude=(0.04, 0.04, 0.03),
+    p_omega=(np.pi, np.pi, 2 * np.pi),
+    p_phase=(0.0, np.pi / 2, 0.0),
+    p0=(0.0, 0.0, 0.0),
+    friction: bool = True,
+    model_scale: float = 1.0,
+    remat: Optional[str] = None,
+) -> sc.Scenario:
+    """Scenario R of MODELS.md §4 (3-RRC, 5 s, C-joint friction unknown to the
+    controller, reference θ1_d(t) from the inverse kinematics of p_d(t))."""
+    nominal = default_params()
+    plant_params = nominal if friction else without_friction(nominal)
+    model_params = scale_inertia(without_friction(nominal), model_scale)
+    path = sc.sinusoid_reference(p_offset, p_amplitude, p_omega, p_phase)
+    q0 = inverse_kinematics(plant_params, jnp.asarray(p0, dtype=float))
+    theta0 = q0[jnp.array(ACTUATED)]
+    return sc.Scenario(
+        plant=plant,
+        plant_params=plant_params,
+        model_params=model_params,
+        state0=plant.init_state(plant_params, theta0, jnp.zeros(3)),
+        reference=sc.mapped_reference(_actuated_ik, plant_params, path),
+        disturbance=None,
+        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat),
+    )
+
+
+# Hand-tuned scenario-R gains; how they were chosen is docs/default_gains.md.
+def _nn_tsmc_gains():
+    return nn_tsmc_lib.make_gains(n=3, gamma=10.0, ratio=21.0 / 19.0, gamma_w=5e4, sigma=2e-5, gamma_k=10.0, k0=4.0,
+                                  counts=(1, 1, 1, 5, 5, 5), width=1.0, in_scale=(1.0, 1.0, 1.0, 0.7, 0.45, 0.45))
+
+
+def _ntsmc_gains():
+    # K̂ = 8 rad/s² > |M⁻¹ Tᵀ C| ≈ 5 rad/s²: no network to help
+    return _nn_tsmc_gains()._replace(k0=jnp.full((3,), 8.0))
+
+
+DEFAULT_GAINS = {
+    "nn_tsmc": _nn_tsmc_gains,
+    "ntsmc": _ntsmc_gains,
+    # ω = 20 rad/s: M_r ≈ 0.16 kg·m², the unknown friction ≈ 4 rad/s² leaves ≈ 4/ω² ≈ 0.01 rad
+    "ctc": lambda: registry.ctc_design(20.0),
+}
+
+
+def _actuated_ik(params: Params, p: Array) -> Array:
+    """Driving angles θ1 (3,) of the platform position p (3,)."""
+    return inverse_kinematics(params, p)[jnp.array(ACTUATED)]
+
+
+SPEC = RobotSpec(
+    name="rrc",
+    description="3-RRC translational parallel robot (seed 001), branch chains + Udwadia-Kalaba",
+    plant=plant,
+    default_params=default_params,
+    scale_inertia=scale_inertia,
+    scenarios={"R": scenario_r},
+    coordinates=("theta11", "theta21", "theta31"),
+    coordinate_units=("rad", "rad", "rad"),
+    actuators=("joint 1", "joint 2", "joint 3"),
+    actuator_unit="N·m",
+    # assumed rating: the default laws' RMS torque is ≈ 3.3 N·m, their initial peaks 8–36 N·m
+    actuator_limit=(40.0, 40.0, 40.0),
+    # scenario R has no external disturbance; robustness batches add this torque [N·m]
+    disturbance_amplitude=(0.2, 0.2, 0.2),
+    initial_error=0.005,
+    noise_std=(1e-4, 1e-3),
+    error_scale=1.0,
+    effort_scale=1.0,
+    gains=DEFAULT_GAINS,
+    inverse_kinematics=_actuated_ik,
+    forward_dynamics=None,
 )

@@ -1,0 +1,68 @@
+"""The robot registry: every robot's spec is complete, consistent and usable by name."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrobot import robots
+from jaxrobot.control import registry
+from jaxrobot.robots.spec import check_spec
+
+
+@pytest.mark.parametrize("name", robots.names())
+def test_spec_is_consistent_and_its_defaults_work(name):
+    spec = robots.get(name)
+    assert spec.name == name
+    n = spec.n
+    assert len(spec.coordinate_units) == len(spec.actuators) == len(spec.actuator_limit) == n
+    scen = spec.scenario(horizon=0.01)
+    y, yd = scen.plant.output(scen.plant_params, scen.state0)
+    assert y.shape == yd.shape == (n,)
+    model = scen.plant.control_model(scen.model_params, y, yd)
+    assert model.M.shape == (n, n) and np.all(np.linalg.eigvalsh(np.asarray(model.M)) > 0)
+    assert spec.controllers(), "every robot needs at least one controller with default gains"
+    for controller in spec.controllers():
+        gains = spec.default_gains(controller)
+        registry.make(controller).validate(gains)
+        assert gains._fields == registry.gain_names(controller)
+    # inertia scaling scales the mass matrix exactly
+    scaled = spec.scale_inertia(scen.model_params, 2.0)
+    M2 = scen.plant.control_model(scaled, y, yd).M
+    np.testing.assert_allclose(M2, 2.0 * model.M, rtol=1e-12)
+
+
+def test_spec_forward_dynamics_matches_the_control_model():
+    # ÿ from the spec's forward dynamics against the nominal model M ÿ + h = B u + d
+    spec = robots.get("ups_pu")
+    params = spec.default_params()
+    y, yd = jnp.array([0.5, 0.05, -0.03]), jnp.array([0.1, -0.2, 0.3])
+    u, d = jnp.array([20.0, 25.0, 22.0]), jnp.array([1.0, 0.1, -0.1])
+    ydd = spec.forward_dynamics(params, y, yd, u, d)
+    m = spec.plant.control_model(params, y, yd)
+    np.testing.assert_allclose(m.M @ ydd + m.h, m.B @ u + d, rtol=1e-10, atol=1e-10)
+    assert np.all(np.isfinite(jax.grad(lambda uu: spec.forward_dynamics(params, y, yd, uu).sum())(u)))
+
+
+def test_lookup_errors_name_the_problem():
+    with pytest.raises(ValueError, match="mars_rover"):
+        robots.get("mars_rover")
+    with pytest.raises(ValueError, match="no default gains"):
+        robots.get("rrc").default_gains("fsmc")
+    with pytest.raises(ValueError, match="no scenario"):
+        robots.get("ups_pu").scenario("Z")
+
+
+def test_register_and_check_spec():
+    spec = robots.get("linear")
+    with pytest.raises(ValueError, match="already registered"):
+        robots.register(spec)
+    with pytest.raises(ValueError, match="actuator_limit"):
+        check_spec(spec._replace(actuator_limit=(1.0, 1.0)))
+    with pytest.raises(ValueError, match="> 0"):
+        check_spec(spec._replace(actuator_limit=(1.0, -1.0, 1.0)))
+    robots.register(spec._replace(name="linear_copy"))
+    try:
+        assert "linear_copy" in robots.names()
+        assert robots.get("linear_copy").n == 3
+    finally:
+        robots._SPECS.pop("linear_copy")
