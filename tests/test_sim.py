@@ -9,6 +9,7 @@ import pytest
 from jaxrobot.robots import linear
 from jaxrobot.scenarios import harmonic_disturbance, sinusoid_reference
 from jaxrobot.sim import SimConfig, check_simulation, rk4_step, rk4_step_rolled, simulate
+from helpers import assert_close, central_difference
 from pdutil import PD, PDGains, zero_reference
 
 
@@ -131,14 +132,7 @@ def _loss(gains, remat=None, horizon=1.0):
 def test_gradient_wrt_gain_matches_finite_differences():
     g = PDGains(jnp.array([20.0, 30.0]), jnp.array([5.0, 6.0]))
     grad = jax.grad(_loss)(g)
-    loss = jax.jit(_loss)
-    for name in g._fields:
-        for i in range(2):
-            h = 1e-5
-            gp = g._replace(**{name: getattr(g, name).at[i].add(h)})
-            gm = g._replace(**{name: getattr(g, name).at[i].add(-h)})
-            fd = (loss(gp) - loss(gm)) / (2 * h)
-            np.testing.assert_allclose(getattr(grad, name)[i], fd, rtol=1e-6, atol=1e-12)
+    assert_close(grad, central_difference(jax.jit(_loss), g, eps=1e-5), rtol=1e-6, atol=1e-12, what="grad")
 
 
 @pytest.mark.parametrize("remat", ["step", "segment"])

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from helpers import assert_close, central_difference
 from pdutil import PDGains, linear_batch, linear_problem
 from tuning import objective, trainer, transforms
 from tuning.cli import parse_weights
@@ -44,10 +45,7 @@ def test_gradient_of_batched_cvar_loss_matches_finite_differences():
     theta = {"kp": jnp.array([0.3]), "kd": jnp.array([-0.2])}
     f = jax.jit(lambda th: loss(th, batch, None)[0])
     g = jax.grad(f)(theta)
-    for k in theta:
-        h = 1e-6
-        fd = (f({**theta, k: theta[k] + h}) - f({**theta, k: theta[k] - h})) / (2 * h)
-        np.testing.assert_allclose(g[k], fd, rtol=1e-5)
+    assert_close(g, central_difference(f, theta, eps=1e-6), rtol=1e-5, what="grad")
 
 
 def test_cvar_is_mean_of_the_worst_tail():
