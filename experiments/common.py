@@ -1,13 +1,21 @@
-"""Small helpers shared by the experiment scripts: JSON-safe numbers, table
-formatting, atomic JSON files, a headless pyplot."""
+"""The one I/O module of the experiment scripts: JSON-safe numbers, table
+formatting, atomic JSON files, the run hash, a headless pyplot.
+
+``write_json`` (atomic: temp file + rename) and ``run_hash`` (stable hash of a
+JSON-able run description, what a checkpoint or chunk file must match) are
+tuning's, re-exported: ``tuning`` may not import ``experiments``, so the one
+definition of each lives below it and every script reaches it through here."""
 from __future__ import annotations
 
-import json
 import math
-import os
 
 import jax
 import numpy as np
+
+from tuning.report import write_json
+from tuning.trainer import fingerprint as run_hash
+
+__all__ = ["json_float", "json_list", "sci", "write_json", "run_hash", "pyplot", "to_numpy"]
 
 
 def json_float(x):
@@ -26,15 +34,6 @@ def sci(x, digits=1):
     if x is None:
         return "never"
     return f"{x:.{digits}e}"
-
-
-def write_json(path: str, data: dict) -> None:
-    """Write strict JSON atomically (temp file + rename)."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, allow_nan=False)
-    os.replace(tmp, path)
 
 
 def pyplot():

@@ -1,7 +1,7 @@
-"""``python -m experiments.bench_monte_carlo``: Monte-Carlo throughput vs chunk size and device count.
+"""``python -m experiments.benchmarks.monte_carlo``: Monte-Carlo throughput vs chunk size and device count.
 
-    python -m experiments.bench_monte_carlo                       # ups_pu, hclsmc_observer
-    python -m experiments.bench_monte_carlo --robot linear --controller ctc
+    python -m experiments.benchmarks.monte_carlo                       # ups_pu, hclsmc_observer
+    python -m experiments.benchmarks.monte_carlo --robot linear --controller ctc
 
 For each device count (1, 2, 4 forced host CPU devices by default, each in its
 own subprocess with ``XLA_FLAGS=--xla_force_host_platform_device_count=k``;
@@ -26,7 +26,7 @@ import time
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m experiments.bench_monte_carlo", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m experiments.benchmarks.monte_carlo", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default="ups_pu", choices=["ups_pu", "rrc", "linear"])
     p.add_argument("--controller", default=None, help="registry name (default hclsmc_observer; rrc: nn_tsmc; linear: ctc)")
     p.add_argument("--horizon", type=float, default=1.0, help="simulated seconds per sample")
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
             env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={k}").strip()
             env["JAX_PLATFORMS"] = "cpu"
         print(f"benchmark with {k or 'native'} device(s) ...", flush=True)
-        res = subprocess.run([sys.executable, "-m", "experiments.bench_monte_carlo", "--worker"] + argv,
+        res = subprocess.run([sys.executable, "-m", "experiments.benchmarks.monte_carlo", "--worker"] + argv,
                              env=env, stdout=subprocess.PIPE, text=True)
         if res.returncode:
             raise RuntimeError(f"benchmark worker with {k} devices failed (exit {res.returncode})")
@@ -157,9 +157,9 @@ def main(argv=None) -> int:
                  for r in results],
         timing=dict(load_average_at_start=load, total_wall_s=time.perf_counter() - t_start,
                     per_device_count=[dict(devices=r["devices"], points=r["points"]) for r in results]),
-        command=" ".join(["python -m experiments.bench_monte_carlo"] + argv),
+        command=" ".join(["python -m experiments.benchmarks.monte_carlo"] + argv),
     )
-    from tuning.report import write_json
+    from experiments.common import write_json
 
     write_json(os.path.join(args.out, "metrics.json"), data)
     print(f"wrote {args.out}/metrics.json and throughput.png")

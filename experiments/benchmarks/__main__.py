@@ -1,0 +1,233 @@
+"""``python -m experiments.benchmarks``: the toolkit beside its peers, in one run, on one machine.
+
+    python -m experiments.benchmarks                 # everything (~10 min on 2 quiet cores)
+    python -m experiments.benchmarks --quick         # smoke test of every section (small sizes)
+    python -m experiments.benchmarks --sections throughput,mujoco
+
+Sections (each configuration runs in its own subprocess, so that float32 and
+float64 never share a process and peak RSS belongs to one configuration):
+
+throughput
+    Closed-loop rollouts of scenario U (3UPS/PU, ``hclsmc_observer``) and
+    scenario R (3-RRC, ``nn_tsmc``): ``vmap`` over a perturbed batch
+    (``tuning.problem.make_batch``, default sampler) of ``simulate`` (control
+    period 1 ms, one RK4 step per period), batch 1, 64, 1024, 8192, float32
+    and float64. Large batches use short horizons (given per row): robot-steps
+    per second is the figure. Trace+lower and XLA compile times are reported
+    apart from the run time (median of ``--repeats`` warm runs, wall clock
+    and process CPU time).
+gradient
+    ``jax.value_and_grad`` of the tuning loss (``tuning.trainer.make_loss``:
+    scenario U, ``hclsmc_observer``, every gain tunable, mean risk) over its
+    forward evaluation, horizons 1k / 4k / 16k control steps, ``SimConfig.remat``
+    None / "step" / "segment". Peak memory two ways: XLA's compiled memory
+    analysis (``temp_size_in_bytes``: the buffers live during the call, besides
+    arguments and outputs) and the subprocess's peak RSS during the call
+    (``VmHWM`` after resetting it through ``/proc/self/clear_refs``), minus the
+    RSS before the call.
+mujoco
+    The MJCF model of :mod:`experiments.peers.mjcf` under the same open-loop leg
+    forces: (a) validation — 0.5 s from the same state with the inputs that
+    scenario U's closed loop applied (MuJoCo RK4, timestep 1e-4, stiff
+    solref/solimp), trajectory difference of x = (z, α, β); (b) throughput —
+    ``mujoco.rollout`` on all cores, timestep 1 ms RK4 (the step of our
+    rollouts), beside our open-loop plant rollout (``vmap`` of a ``lax.scan`` of
+    RK4 steps) at the same step, batch and precision (MuJoCo is float64).
+pinocchio
+    µs per ``pinocchio.constraintDynamics`` call (12-joint tree, three 3-D loop
+    closures) beside ours (jitted single call, dispatch-bound; and per state
+    of a vmapped batch), and the largest relative difference of ẍ over random
+    states.
+scipy
+    Scenario U's closed loop in NumPy + ``solve_ivp`` (:mod:`experiments.peers.scipy_loop`)
+    beside our batch-1 float64 rollout of the same horizon; time per rollout
+    and trajectory difference.
+
+Every comparison is a ratio measured in this run. The CPU may be shared with
+other processes: the load average before and after is recorded next to the
+numbers, and CPU-time throughputs (robot-steps per CPU-second) are given
+beside wall-clock ones. Writes ``results/benchmark/metrics.json``,
+``results/benchmark/table.md`` (also printed) and ``results/benchmark/ups_pu.xml``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+from experiments.benchmarks import harness
+from experiments.benchmarks.harness import machine_info
+from experiments.benchmarks.tables import render_table, summarize
+from experiments.common import write_json
+
+SECTIONS = ("throughput", "profile", "gradient", "mujoco", "pinocchio", "scipy")
+
+
+def _workers() -> dict:
+    from experiments.benchmarks import closed_loop as cl
+    from experiments.benchmarks import peers as pe
+
+    return dict(throughput=cl.worker_throughput, gradient=cl.worker_gradient, profile=cl.worker_profile,
+                mujoco=pe.worker_mujoco, open_loop=pe.worker_open_loop, pinocchio=pe.worker_pinocchio,
+                scipy=pe.worker_scipy)
+
+
+def run_worker(spec: dict) -> None:
+    harness.run_worker(spec, _workers())
+
+
+# ==========================================================================
+# The orchestrating process.
+
+
+def spawn(spec: dict, timeout: float) -> dict:
+    return harness.spawn("experiments.benchmarks", spec, timeout)
+
+
+def spawn_throughput(spec: dict, timeout: float) -> dict:
+    """A throughput worker; a batch size that hangs is retried once in a fresh process,
+    then recorded under ``hung`` and the remaining batch sizes go on."""
+    rows, hung, todo, retried = [], [], list(zip(spec["batches"], spec["steps"])), set()
+    last = None
+    while todo:
+        sub = dict(spec, batches=[b for b, _ in todo], steps=[n for _, n in todo])
+        last = spawn(sub, timeout)
+        rows += last.get("rows", []) if last.get("ok") else []
+        done = {r["batch"] for r in rows}
+        h = last.get("hung")
+        if not last.get("ok") and not h:
+            break
+        before = len(todo)
+        todo = [(b, n) for b, n in todo if b not in done]
+        if not h and len(todo) == before:
+            break  # neither progress nor a reported hang: give up on the rest
+        if h:
+            print(f"    -> batch {h['batch']} hung ({h.get('why', '')}, after {h['after_s']:.0f} s)"
+                  + (" again: giving up on it" if h["batch"] in retried else ": retrying once"), flush=True)
+            if h["batch"] in retried:
+                hung.append(h)
+                todo = [(b, n) for b, n in todo if b != h["batch"]]
+            retried.add(h["batch"])
+        elif not last.get("partial"):
+            break
+    if not rows and last is not None and not last.get("ok"):
+        return last
+    return dict(ok=True, rows=rows, hung=hung, spec=spec)
+
+
+
+def _ints(s: str) -> list:
+    return [int(v) for v in s.split(",") if v]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m experiments.benchmarks", description=__doc__.split("\n")[0])
+    p.add_argument("--sections", default=",".join(SECTIONS), help=f"comma list of {SECTIONS}")
+    p.add_argument("--batches", default="1,64,1024,8192")
+    p.add_argument("--steps", default="1000,250,50,20", help="control steps (1 ms) per batch size")
+    p.add_argument("--dtypes", default="float32,float64")
+    p.add_argument("--repeats", type=int, default=5, help="timed warm runs per figure (median)")
+    p.add_argument("--budget", type=float, default=15.0, help="seconds of timed runs per figure (fewer repeats if longer)")
+    p.add_argument("--grad-horizons", default="1000,4000,16000", help="control steps")
+    p.add_argument("--grad-remat", default="none,step,segment")
+    p.add_argument("--grad-batch", type=int, default=8, help="rollouts in the loss (the tuning CLI's default)")
+    p.add_argument("--grad-dtype", default="float32")
+    p.add_argument("--grad-xla-flags", default="--xla_cpu_use_fusion_emitters=false",
+                   help="XLA_FLAGS of the gradient workers (with XLA's defaults the backward pass of the "
+                        "closed loop takes ~5x longer to compile; pass '' to measure that)")
+    p.add_argument("--xla-flags", default="", help="XLA_FLAGS of every other worker (default: XLA's defaults)")
+    p.add_argument("--mujoco-batches", default="1,64,1024")
+    p.add_argument("--mujoco-steps", default="1000,250,50")
+    p.add_argument("--pinocchio-states", type=int, default=2000)
+    p.add_argument("--scipy-horizon", type=float, default=0.5, help="simulated seconds per SciPy rollout")
+    p.add_argument("--timeout", type=float, default=480.0, help="seconds per worker process")
+    p.add_argument("--row-timeout", type=float, default=150.0,
+                   help="seconds without progress after which a throughput row counts as hung")
+    p.add_argument("--quick", action="store_true", help="small sizes everywhere (smoke test)")
+    p.add_argument("--out", default=os.path.join("results", "benchmark"))
+    p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    return p
+
+
+def plan(args) -> list:
+    """Worker specs in run order."""
+    if args.quick:
+        args.batches, args.steps, args.repeats = "1,64", "100,20", 2
+        args.grad_horizons, args.grad_remat = "100", "none,step"
+        args.mujoco_batches, args.mujoco_steps, args.pinocchio_states, args.scipy_horizon = "1,64", "100,20", 100, 0.05
+    sections = [s for s in args.sections.split(",") if s]
+    for s in sections:
+        if s not in SECTIONS:
+            raise SystemExit(f"unknown section {s!r}; choose from {SECTIONS}")
+    common = dict(repeats=args.repeats, budget_s=args.budget, xla_flags=args.xla_flags)
+    specs = []
+    if "throughput" in sections:
+        for robot, ctrl in (("ups_pu", "hclsmc_observer"), ("rrc", "nn_tsmc")):
+            for dt in args.dtypes.split(","):
+                specs.append(dict(task="throughput", robot=robot, controller=ctrl, dtype=dt, row_timeout_s=args.row_timeout,
+                                  batches=_ints(args.batches), steps=_ints(args.steps), **common))
+    if "profile" in sections:
+        specs.append(dict(task="profile", dtype="float32", batch=64 if args.quick else 1024,
+                          n_steps=20 if args.quick else 100, **common))
+    if "mujoco" in sections:
+        mj = dict(batches=_ints(args.mujoco_batches), steps=_ints(args.mujoco_steps),
+                  validation_horizon=0.05 if args.quick else 0.5, validation_steps=[1e-4, 1e-3], **common)
+        specs.append(dict(task="mujoco", dtype="float64", **mj))
+        specs.append(dict(task="open_loop", dtype="float32", **mj))
+    if "pinocchio" in sections:
+        specs.append(dict(task="pinocchio", dtype="float64", n_states=args.pinocchio_states, **common))
+    if "scipy" in sections:
+        specs.append(dict(task="scipy", dtype="float64", horizon=args.scipy_horizon, xla_flags=args.xla_flags,
+                          repeats=min(args.repeats, 3), budget_s=args.budget))
+    if "gradient" in sections:
+        for N in _ints(args.grad_horizons):
+            for remat in args.grad_remat.split(","):
+                specs.append(dict(task="gradient", dtype=args.grad_dtype, n_steps=N,
+                                  remat=None if remat == "none" else remat, batch=args.grad_batch,
+                                  xla_flags=args.grad_xla_flags,
+                                  repeats=min(args.repeats, 3), budget_s=args.budget))
+    return specs
+
+
+def main(argv=None) -> dict:
+    args = build_parser().parse_args(argv)
+    if args.worker is not None:
+        run_worker(json.loads(args.worker))
+        return {}
+    specs = plan(args)
+    os.makedirs(args.out, exist_ok=True)
+    t_start = time.perf_counter()
+    meta = dict(machine=machine_info(), load_before=os.getloadavg(), started=time.strftime("%Y-%m-%d %H:%M:%S"),
+                args=vars(args))
+    print(f"benchmark: {len(specs)} worker processes on {meta['machine']['cpu']} ({meta['machine']['cores']} cores), "
+          f"load average {meta['load_before'][0]:.1f}", flush=True)
+    results = []
+    for i, spec in enumerate(specs):
+        label = ", ".join(f"{k}={v}" for k, v in spec.items() if k not in ("repeats", "budget_s", "xla_flags"))
+        print(f"[{i + 1}/{len(specs)}] {label}", flush=True)
+        r = spawn_throughput(spec, args.timeout) if spec["task"] == "throughput" else spawn(spec, args.timeout)
+        results.append(r)
+        if not r.get("ok"):
+            print(f"    -> {r.get('skipped') or r.get('error')}", flush=True)
+    meta["load_after"] = os.getloadavg()
+    meta["total_s"] = time.perf_counter() - t_start
+    metrics = summarize(results, meta)
+    try:
+        from experiments.peers import mjcf
+
+        mjcf.write_xml(os.path.join(args.out, "ups_pu.xml"))
+    except Exception as exc:  # only a copy for the reader
+        print(f"(could not write the MJCF copy: {exc})")
+    table = render_table(metrics)
+    write_json(os.path.join(args.out, "metrics.json"), metrics)
+    with open(os.path.join(args.out, "table.md"), "w") as f:
+        f.write(table)
+    print(table)
+    print(f"wrote {os.path.join(args.out, 'metrics.json')} and {os.path.join(args.out, 'table.md')} "
+          f"({meta['total_s']:.0f} s)")
+    return metrics
+
+
+if __name__ == "__main__":
+    main()
