@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.optimize import minimize_scalar
 
 from helpers import assert_close, central_difference
 from pdutil import PDGains, linear_batch, linear_problem
@@ -56,12 +57,35 @@ def test_cvar_is_mean_of_the_worst_tail():
         objective.risk(losses, "max")
 
 
-def test_frozen_gains_stay_frozen_and_positive_gains_stay_positive():
-    weights = objective.LossWeights(ise=1.0, stable=0.0, effort=0.01)
+def _lq_cost(kp, kd, r, n_steps):
+    # (1/N) Σ_k (y_k² + r u_k²), u = −kp y − kd ẏ, mean over the batch's x0: the loss above
+    # (ise + r·effort, one coordinate) written as the exact ZOH closed loop x_{k+1} = (A − BK) x_k.
+    A = np.array([[1.0, DT], [0.0, 1.0]])
+    B = np.array([[DT**2 / 2], [DT]])
+    K = np.array([[kp, kd]])
+    W, Phi = np.diag([1.0, 0.0]) + r * K.T @ K, A - B @ K
+    S, P = np.zeros((2, 2)), np.eye(2)
+    for _ in range(n_steps):
+        S, P = S + P.T @ W @ P, Phi @ P
+    x0 = np.asarray(linear_batch().state0)
+    return float(np.mean(np.einsum("bi,ij,bj->b", x0, S, x0))) / n_steps
+
+
+def test_frozen_gains_stay_frozen_and_the_free_gain_moves_to_its_optimum():
+    r, horizon = 0.01, 2.0
+    weights = objective.LossWeights(ise=1.0, stable=0.0, effort=r)
     cfg = trainer.TrainConfig(iterations=20, learning_rate=2.0, clip_norm=100.0)  # violent steps
-    gains, _, _ = trainer.train(_problem(horizon=2.0), ["kd"], _batch(), weights, cfg, progress=False)
+    gains, _, _ = trainer.train(_problem(horizon=horizon), ["kd"], _batch(), weights, cfg, progress=False)
     assert float(gains.kp[0]) == 3.0
-    assert float(gains.kd[0]) > 0 and float(gains.kd[0]) != 1.0
+    kd = float(gains.kd[0])
+    assert kd > 0
+    # the 1-D optimum over kd at kp = 3 of the independent cost (≈ 2.11, from kd = 1)
+    n = round(horizon / DT)
+    best = minimize_scalar(lambda k: _lq_cost(3.0, k, r, n), bounds=(0.5, 5.0), method="bounded",
+                           options={"xatol": 1e-6})
+    kd_opt, j_opt = best.x, best.fun
+    assert abs(kd - kd_opt) < 0.2 * abs(1.0 - kd_opt), (kd, kd_opt)  # 80 % of the way at least
+    assert _lq_cost(3.0, kd, r, n) <= 1.01 * j_opt < _lq_cost(3.0, 1.0, r, n)
 
 
 def test_interval_transform_round_trip_and_bounds():
