@@ -18,6 +18,8 @@ from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxrobot import results
+
 Array = Any
 Params = Any
 
@@ -54,6 +56,11 @@ class Plant(NamedTuple):
     project(params, state) -> state
         Applied after every control period (e.g. drift projection onto the
         constraint manifold); identity for plants that need none.
+    health(params, state) -> results.Health
+        Bool flags (True = violated) of workspace, stroke, near-singular
+        actuation and failed kinematics at one state, evaluated by the
+        simulator at every control instant (``jaxrobot.results``); the
+        default flags nothing.
     """
 
     dynamics: Callable[..., Array]
@@ -62,6 +69,7 @@ class Plant(NamedTuple):
     init_state: Callable[..., Array]
     extras: Callable[..., dict] = lambda params, state, u, d: {}
     project: Callable[..., Array] = lambda params, state: state
+    health: Callable[..., results.Health] = results.all_fine
 
 
 def apply_input_matrix_inverse(model: ControlModel, F: Array) -> Array:

@@ -31,6 +31,7 @@ import numpy as np
 
 from jaxrobot.control.base import Controller, Observation, Reference
 from jaxrobot.plant import Plant
+from jaxrobot import results as results_lib  # issue #16: per-sample result codes
 
 Array = Any
 
@@ -65,6 +66,9 @@ class Trajectory(NamedTuple):
     final_state: Array  # (n_s,)
     diverged: Array  # () bool
     t_diverged: Array  # () first time the state was non-finite, inf if never
+    # issue #16 (jaxrobot/results.py): first time each result code was flagged, and the first code
+    t_result: Array  # (K,) per code of results.NAMES, inf if never (OK: inf)
+    result: Array  # () int32 code that happened first, results.OK if none
 
     @property
     def error(self) -> Array:
@@ -218,6 +222,8 @@ def simulate(
             t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u, d=d_t, info=info,
             extras=plant.extras(plant_params, state, u, d_t),
         )
+        # issue #16: plant health flags (no gradient: comparisons of the true state)
+        record["health"] = results_lib.health_vector(plant.health(plant_params, jax.lax.stop_gradient(state)))
         return (x_safe, cstate_safe, ok_new, t_div), record
 
     carry0 = (state0, cstate0, jnp.asarray(True), jnp.asarray(jnp.inf, dtype))
@@ -240,10 +246,15 @@ def simulate(
         carry, rec = jax.lax.scan(body, carry0, xs)
 
     final_state, _, ok, t_div = carry
+    # issue #16: first flagged time per code (t at the start of the period), NON_FINITE from t_diverged
+    health = rec.pop("health")
+    t_result = jnp.min(jnp.where(health, rec["t"][:, None], jnp.inf), axis=0).at[results_lib.NON_FINITE].set(t_div)
+
     return Trajectory(
         t=rec["t"], state=rec["state"], y=rec["y"], yd=rec["yd"], ref=rec["ref"], u=rec["u"],
         d=rec["d"], info=rec["info"], extras=rec["extras"], final_state=final_state,
         diverged=~ok, t_diverged=t_div,
+        t_result=t_result, result=results_lib.first_code(t_result),  # issue #16
     )
 
 
