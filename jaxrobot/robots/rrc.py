@@ -56,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import block_diag
 
+from jaxrobot import results
 from jaxrobot import scenarios as sc
 from jaxrobot.constraints import baumgarte_rhs, project_position_velocity, udwadia_kalaba
 from jaxrobot.control import nn_tsmc as nn_tsmc_lib
@@ -498,9 +499,40 @@ def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
     }
 
 
+# Health flags for the simulator (issue #16, jaxrobot/results.py): the limits of check_position /
+# check_forward_kinematics, inside jit.
+FK_TOL = 1e-9  # FK residual |ρ_i − elbow_i| − L2 above this [m]: Newton did not converge
+FK_BRANCH_TOL = 1e-6  # FK(θ1) farther than this from the state's platform position [m]: other solution
+SINGULAR_TOL = 0.05  # sin θ_i2 (stretched/folded limb) or |det| of the unit driven links below this
+
+
+def health(params: Params, state: Array) -> results.Health:
+    """Per-state flags (True = violated): workspace ``|p_j| ≤ params.workspace``; kinematics —
+    the platform point unreachable for a limb (the IK's cos θ_i2 would need clipping: |cos| > 1)
+    or the 6-step FK of the controller's model not converged at the state's θ1
+    (residual > FK_TOL, or off the state's p by > FK_BRANCH_TOL); singular — a limb
+    stretched/folded (sin θ_i2 < SINGULAR_TOL) or the driven links nearly coplanar
+    (|det| < SINGULAR_TOL), as :func:`check_position`."""
+    q = state[:9]
+    theta1, theta2, p = _split(q)
+    L1, L2 = params.L1, params.L2
+    workspace = jnp.any(jnp.abs(p) > params.workspace * (1 + 1e-12))
+    rho = plane_coordinates(p)
+    c2 = (jnp.sum(rho * rho, axis=1) - L1**2 - L2**2) / (2 * L1 * L2)
+    unreachable = jnp.any(jnp.abs(c2) > 1.0)
+    p_fk = forward_kinematics(params, theta1)
+    fk_res = jnp.max(jnp.abs(_fk_residual(params, theta1, p_fk))) / (2 * L2)
+    fk_bad = ~(fk_res <= FK_TOL) | ~(jnp.max(jnp.abs(p_fk - p)) <= FK_BRANCH_TOL)
+    elbow = L1 * jnp.stack([jnp.cos(theta1), jnp.sin(theta1)], axis=1)
+    link = (rho - elbow) / L2  # (3, 2) unit driven-link direction of each limb in its plane
+    links = link[:, :1] * _c(A_AXES, p) + link[:, 1:] * _c(B_AXES, p)  # (3, 3)
+    singular = jnp.any(jnp.sin(theta2) < SINGULAR_TOL) | (jnp.abs(results.det3(links)) < SINGULAR_TOL)
+    return results.Health(workspace=workspace, kinematics=unreachable | fk_bad, singular=singular)
+
+
 plant = Plant(
     dynamics=dynamics, output=output, control_model=reduced_model, init_state=init_state,
-    extras=extras, project=project,
+    extras=extras, project=project, health=health,
 )
 
 

@@ -60,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrobot import scenarios as sc
-from jaxrobot import screw
+from jaxrobot import results, screw
 from jaxrobot.control import hclsmc as hclsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
@@ -734,8 +734,25 @@ def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
     return {"leg_lengths": k.l.array(), "leg_rates": (Jz * xd[0] + Ja * xd[1] + Jb * xd[2]).array()}
 
 
+# Health flags for the simulator (issue #16, jaxrobot/results.py): the limits of check_pose, inside jit.
+
+
+def health(params: Params, state: Array) -> results.Health:
+    """Per-state flags (True = violated) with the limits of :func:`check_pose`: workspace
+    (z ∈ Z_LIMITS, |α|, |β| ≤ ANGLE_LIMIT), stroke (l_i ∈ STROKE_LIMITS) and
+    σ_min(J)/σ_max(J) ≤ SINGULAR_TOL (closed form, :func:`jaxrobot.results.sigma_ratio3`)."""
+    x = state[:3]
+    k = _kin(params, x)
+    l = k.l.array()
+    workspace = ((x[0] < Z_LIMITS[0]) | (x[0] > Z_LIMITS[1])
+                 | (jnp.abs(x[1]) > ANGLE_LIMIT) | (jnp.abs(x[2]) > ANGLE_LIMIT))
+    stroke = jnp.any((l < STROKE_LIMITS[0]) | (l > STROKE_LIMITS[1]))
+    singular = results.sigma_ratio3(_jacobian_matrix(k)) <= SINGULAR_TOL
+    return results.Health(workspace=workspace, stroke=stroke, singular=singular)
+
+
 plant = Plant(dynamics=dynamics, output=output, control_model=control_model,
-              init_state=init_state, extras=extras)
+              init_state=init_state, extras=extras, health=health)
 
 
 # --------------------------------------------------------------------------
