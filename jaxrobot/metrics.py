@@ -1,17 +1,26 @@
-"""Performance metrics of MODELS.md §3 as pure functions of trajectory arrays.
+"""Performance metrics of MODELS.md §3 as pure functions of trajectory arrays, and
+:func:`summarize`, the one per-trajectory summary every consumer reads.
 
 Conventions: ``t`` is (N,) sample times, signals are (N, n). The *stable stage*
-is the second half of the run, ``t ≥ t_0 + (t_end − t_0)/2`` by default
+S is the second half of the run, ``t ≥ t_0 + (t_end − t_0)/2`` by default
 (``start`` overrides it). Every function is jittable, vmappable and (where it is
 not a max or a threshold crossing) differentiable.
+
+:func:`summarize` reduces ONE closed-loop trajectory to a :class:`Summary` of
+per-sample figures; tuning (batch statistics), Monte-Carlo (inside its chunk
+function) and the reproductions (tables) all select from it, so a figure means
+the same thing everywhere. Batch it with ``jax.vmap``.
 """
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any, NamedTuple, Optional, Sequence
 
 import jax.numpy as jnp
 
 Array = Any
+
+CONVERGENCE_BANDS = (1e-3, 1e-4)  # default bands of |e|∞ for the convergence times [m or rad]
+HF_CUTOFF = 20.0  # default cut-off of the high-frequency fraction of u̇ [Hz]
 
 
 def stable_mask(t: Array, start: Optional[float] = None) -> Array:
@@ -106,3 +115,73 @@ def integral_squared_error(t: Array, e: Array) -> Array:
     """``∫ |e|² dt`` by the rectangle rule on the sample grid, ()."""
     dt = t[1] - t[0]
     return jnp.sum(e * e) * dt
+
+
+def stable_rms_error(t: Array, e: Array, start: Optional[float] = None) -> Array:
+    """RMS error over the stable stage, per coordinate: (n,)."""
+    m = stable_mask(t, start)[:, None]
+    return jnp.sqrt(jnp.sum(jnp.where(m, e * e, 0.0), axis=0) / jnp.sum(m))
+
+
+class Summary(NamedTuple):
+    """Per-sample figures of ONE closed-loop trajectory (under ``vmap``: leading axis B).
+
+    n controlled coordinates, m inputs, K convergence bands; S = stable stage;
+    e = y − y_d of the true plant; u = the input the plant received.
+    """
+
+    stable_max_error: Array  # (n,) max_{t∈S} |e_i|
+    stable_rms_error: Array  # (n,) RMS of e_i over S
+    rms_error: Array  # (n,) RMS of e_i over the whole run
+    convergence_time: Array  # (K,) first t after which |e|∞ < band_k for the rest of the run; inf: never
+    phase_neighbourhood: Array  # () max_{t∈S, i} |s_i|, s = info["s"] (the controller's own); NaN without one
+    peak_effort: Array  # (m,) max_t |u_i|
+    rms_effort: Array  # (m,) RMS of u_i over the whole run
+    total_variation: Array  # (m,) Σ_{k∈S} |u_{k+1,i} − u_{k,i}| / duration of S  [unit of u per s]
+    hf_fraction: Array  # () fraction of the energy of u̇ above the cut-off over S
+    saturated_fraction: Array  # () fraction of samples at which some input was at its limit (0: not recorded)
+    diverged: Array  # () bool, the simulator's flag
+    t_diverged: Array  # () first time the state was non-finite; inf: never
+
+
+def _info(info, key: str):
+    if isinstance(info, dict):
+        return info.get(key)
+    return getattr(info, key, None)
+
+
+def summarize(traj, stable_start: Optional[float] = None, bands: Sequence[float] = CONVERGENCE_BANDS,
+              hf_cutoff: float = HF_CUTOFF) -> Summary:
+    """The :class:`Summary` of ONE trajectory (``jaxrobot.sim.Trajectory``; leading axis N).
+
+    Args:
+      traj: the trajectory; reads ``t``, ``error``, ``u``, ``info["s"]`` (if the
+        controller reports a sliding variable), ``diverged``, ``t_diverged`` and,
+        if the simulator records it, ``saturated`` (N,) bool (some input at its
+        actuator limit at t_k).
+      stable_start: start of the stable stage [s]; None: the second half of the run.
+      bands: the |e|∞ bands of ``convergence_time`` (static; K of them).
+      hf_cutoff: cut-off of ``hf_fraction`` [Hz].
+
+    Pure and jittable (``bands``/``hf_cutoff`` static when jitted); no reduction
+    over samples: ``jax.vmap(summarize)`` over a batch of trajectories.
+    """
+    t, e, u = traj.t, traj.error, traj.u
+    s = _info(traj.info, "s")
+    saturated = getattr(traj, "saturated", None)
+    return Summary(
+        stable_max_error=stable_max_error(t, e, stable_start),
+        stable_rms_error=stable_rms_error(t, e, stable_start),
+        rms_error=rms_error(e),
+        convergence_time=jnp.stack([convergence_time(t, e, b) for b in bands]),
+        phase_neighbourhood=(jnp.asarray(jnp.nan, dtype=t.dtype) if s is None
+                             else phase_neighbourhood(t, s, stable_start)),
+        peak_effort=peak(u),
+        rms_effort=rms(u),
+        total_variation=total_variation_rate(t, u, stable_start),
+        hf_fraction=high_frequency_fraction(t, u, hf_cutoff, stable_start),
+        saturated_fraction=(jnp.zeros((), dtype=t.dtype) if saturated is None
+                            else jnp.mean(jnp.asarray(saturated, dtype=t.dtype))),
+        diverged=jnp.asarray(traj.diverged),
+        t_diverged=jnp.asarray(traj.t_diverged),
+    )

@@ -1,4 +1,6 @@
 """Metrics on hand-made signals with known answers; signals and samplers."""
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -49,6 +51,87 @@ def test_phase_effort_estimate_ise():
     est = jnp.zeros((T.size, 2)).at[:, 0].set(3.0).at[:, 1].set(4.0)
     np.testing.assert_allclose(metrics.estimate_error(est, jnp.zeros_like(est)), 5.0)
     np.testing.assert_allclose(metrics.integral_squared_error(T, jnp.ones((T.size, 1))), 4.001, rtol=1e-12)
+
+
+class _Ref(NamedTuple):
+    y: jnp.ndarray
+
+
+class _Traj(NamedTuple):
+    """The fields of jaxrobot.sim.Trajectory that metrics.summarize reads."""
+
+    t: jnp.ndarray
+    y: jnp.ndarray
+    ref: _Ref
+    u: jnp.ndarray
+    info: dict
+    diverged: jnp.ndarray
+    t_diverged: jnp.ndarray
+
+    @property
+    def error(self):
+        return self.y - self.ref.y
+
+
+def _random_traj(seed=0, N=400, n=3, m=2, with_s=True):
+    r = np.random.default_rng(seed)
+    t = np.arange(N) * 1e-3
+    decay = np.exp(-30.0 * t)[:, None]
+    e = decay * r.normal(size=(N, n)) * [1e-2, 1e-3, 3e-2] + 1e-5 * r.normal(size=(N, n))
+    yd = r.normal(size=(N, n))
+    u = np.cumsum(r.normal(size=(N, m)), axis=0) + 5.0 * np.sign(r.normal(size=(N, m)))
+    info = {"s": r.normal(size=(N, n))} if with_s else {}
+    return _Traj(jnp.asarray(t), jnp.asarray(yd + e), _Ref(jnp.asarray(yd)), jnp.asarray(u), info,
+                 jnp.asarray(False), jnp.asarray(np.inf))
+
+
+def test_summary_of_one_trajectory_against_numpy():
+    tr = _random_traj()
+    t, e, u, s = (np.asarray(a) for a in (tr.t, tr.error, tr.u, tr.info["s"]))
+    S = t >= t[0] + 0.5 * (t[-1] - t[0])
+    got = jax.jit(metrics.summarize, static_argnames=("bands", "hf_cutoff"))(tr, bands=(1e-3, 1e-4))
+    np.testing.assert_allclose(got.stable_max_error, np.abs(e[S]).max(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(got.stable_rms_error, np.sqrt((e[S] ** 2).mean(axis=0)), rtol=1e-13)
+    np.testing.assert_allclose(got.rms_error, np.sqrt((e ** 2).mean(axis=0)), rtol=1e-13)
+    for k, band in enumerate((1e-3, 1e-4)):  # first t after the last sample with |e|∞ >= band
+        last = np.flatnonzero(np.abs(e).max(axis=1) >= band)[-1]
+        expected = np.inf if last == len(t) - 1 else t[last + 1]
+        assert float(got.convergence_time[k]) == expected
+    np.testing.assert_allclose(got.phase_neighbourhood, np.abs(s[S]).max(), rtol=1e-13)
+    np.testing.assert_allclose(got.peak_effort, np.abs(u).max(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(got.rms_effort, np.sqrt((u ** 2).mean(axis=0)), rtol=1e-13)
+    k = np.flatnonzero(S)
+    tv = np.abs(np.diff(u[k], axis=0)).sum(axis=0) / (t[k[-1]] - t[k[0]])
+    np.testing.assert_allclose(got.total_variation, tv, rtol=1e-12)
+    # high-frequency fraction: periodogram of the differenced input over the last half
+    du = np.diff(u[-len(t) // 2:], axis=0) / 1e-3
+    P = np.abs(np.fft.rfft(du, axis=0)) ** 2
+    f = np.fft.rfftfreq(du.shape[0], d=1e-3)
+    np.testing.assert_allclose(got.hf_fraction, P[f > 20.0].sum() / P.sum(), rtol=1e-10)
+    assert float(got.saturated_fraction) == 0.0  # the trajectory records no saturation
+    assert not bool(got.diverged) and np.isinf(float(got.t_diverged))
+
+
+def test_summary_reads_saturation_and_has_no_surface_without_s():
+    tr = _random_traj(seed=1, with_s=False)
+    sat = np.zeros(tr.t.shape[0], bool)
+    sat[[3, 10, 11, 200]] = True
+
+    class WithSaturation(NamedTuple):
+        base: _Traj
+        saturated: jnp.ndarray
+
+        def __getattr__(self, name):  # everything else from the base trajectory
+            return getattr(self.base, name)
+
+    got = metrics.summarize(WithSaturation(tr, jnp.asarray(sat)))
+    np.testing.assert_allclose(got.saturated_fraction, 4 / sat.size, rtol=1e-15)
+    assert np.isnan(float(got.phase_neighbourhood))
+    # batched with vmap: one Summary row per trajectory
+    batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), _random_traj(2), _random_traj(3))
+    rows = jax.vmap(metrics.summarize)(batch)
+    assert rows.stable_max_error.shape == (2, 3) and rows.convergence_time.shape == (2, 2)
+    np.testing.assert_allclose(rows.peak_effort[1], metrics.summarize(_random_traj(3)).peak_effort, rtol=1e-15)
 
 
 def test_sinusoid_reference_derivatives_and_harmonic_disturbance():
