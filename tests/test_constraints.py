@@ -10,6 +10,7 @@ from jaxrobot.constraints import (
     project_position_velocity,
     udwadia_kalaba,
 )
+from helpers import assert_close, central_difference, directional_derivative
 
 RNG = np.random.default_rng(0)
 
@@ -134,9 +135,8 @@ def test_gradient_matches_finite_differences(redundant, identity, full_rank):
     theta, h = 0.37, 1e-5
     f = jax.jit(lambda t: loss(t, redundant, identity, full_rank))
     g = jax.jit(jax.grad(f))(theta)
-    fd = (f(theta + h) - f(theta - h)) / (2 * h)
     assert np.isfinite(g)
-    np.testing.assert_allclose(g, fd, rtol=1e-7, atol=1e-9)
+    assert_close(g, central_difference(f, theta, eps=h), rtol=1e-7, atol=1e-9)
 
 
 def test_gradient_finite_wrt_all_inputs_rank_deficient():
@@ -200,11 +200,10 @@ def test_holonomic_matrices_general_vs_finite_differences():
     q, qd = jnp.array([0.3, 1.1, 0.7]), jnp.array([0.5, -1.2, 0.9])
     A, b = holonomic_constraint_matrices(phi, q, qd)
     h = 1e-5
-    A_fd = np.stack([(phi(q + h * e) - phi(q - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
-    np.testing.assert_allclose(A, A_fd, rtol=1e-8, atol=1e-10)
+    assert_close(A, central_difference(phi, q, eps=h), rtol=1e-8, atol=1e-10)
     # Ȧ q̇ = d/ds A(q + s q̇) q̇
-    Adot_fd = (jax.jacfwd(phi)(q + h * qd) - jax.jacfwd(phi)(q - h * qd)) / (2 * h)
-    np.testing.assert_allclose(b, -Adot_fd @ qd, rtol=1e-8, atol=1e-10)
+    Adot_fd = directional_derivative(jax.jacfwd(phi), q, qd, eps=h)
+    assert_close(b, -Adot_fd @ qd, rtol=1e-8, atol=1e-10)
 
 
 def test_baumgarte_error_dynamics_critically_damped():

@@ -16,6 +16,7 @@ from jaxrobot import sim
 from jaxrobot.constraints import holonomic_constraint_matrices
 from jaxrobot.control.base import Controller, Reference
 from jaxrobot.robots import rrc
+from helpers import assert_close, central_difference, directional_derivative
 
 P = rrc.default_params()
 P0 = rrc.without_friction(P)
@@ -351,24 +352,19 @@ def test_grad_uk_dynamics_matches_finite_differences():
     args = (q, qd, tau, jnp.asarray(P.m2), jnp.asarray(P.f_c))
     grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)))(*args)
     f = jax.jit(loss)
-    h = 1e-6
     rng = np.random.default_rng(0)
     for k, g in enumerate(grads):
         assert np.all(np.isfinite(g))
         direction = jnp.asarray(rng.normal(size=np.shape(args[k])))
-        plus = list(args); minus = list(args)
-        plus[k] = args[k] + h * direction; minus[k] = args[k] - h * direction
-        fd = (f(*plus) - f(*minus)) / (2 * h)
-        np.testing.assert_allclose(jnp.sum(g * direction), fd, rtol=1e-6, atol=1e-7)
+        fd = directional_derivative(lambda a: f(*args[:k], a, *args[k + 1:]), args[k], direction, eps=1e-6)
+        assert_close(jnp.sum(g * direction), fd, rtol=1e-6, atol=1e-7, what=f"argument {k}")
 
 
 def test_grad_reduced_model_through_fk():
     th, thd = jnp.array([0.05, -0.1, 0.15]), jnp.array([0.3, 0.1, -0.2])
     loss = jax.jit(lambda th: jnp.sum(rrc.reduced_model(P, th, thd).M) + jnp.sum(rrc.reduced_model(P, th, thd).h))
     g = jax.jit(jax.grad(loss))(th)
-    h = 1e-6
-    fd = np.array([(loss(th + h * e) - loss(th - h * e)) / (2 * h) for e in jnp.eye(3)])
-    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-8)
+    assert_close(g, central_difference(loss, th, eps=1e-6), rtol=1e-6, atol=1e-8)
 
 
 def test_vmap_matches_loop_and_float32():

@@ -6,6 +6,7 @@ The reference below is written from body positions only (no screws, no code from
 Tolerances: dynamics terms agree to 1e-10 relative (atol 1e-12), the sanity
 figures of MODELS.md to their printed digits.
 """
+import functools
 import math
 
 import jax
@@ -16,6 +17,7 @@ import pytest
 from jaxrobot import sim
 from jaxrobot.control.base import Controller, Reference
 from jaxrobot.robots import ups_pu
+import helpers
 
 P = ups_pu.default_params()
 N_STATES = 48
@@ -129,6 +131,7 @@ def _evaluate(p, x, xd, xdd, tau, d):
         J=ups_pu.actuation_jacobian(p, x), J_ref=J_r, fd=fd, fd_ref=fd_ref,
         fd_nofric=ups_pu.forward_dynamics(p._replace(leg_friction=0.0 * p.leg_friction), x, xd,
                                           tau - p.leg_friction * (J_r @ xd), d),
+        fd_nofric_same_tau=ups_pu.forward_dynamics(p._replace(leg_friction=0.0 * p.leg_friction), x, xd, tau, d),
         inv_fwd=ups_pu.inverse_dynamics(p, x, xd, fd, d),
         fwd_inv=ups_pu.forward_dynamics(p, x, xd, ups_pu.inverse_dynamics(p, x, xd, xdd, d), d),
         static=ups_pu.static_leg_forces(p, x),
@@ -146,8 +149,7 @@ def batch():
     return samples, jax.tree_util.tree_map(np.asarray, _evaluate(_row_params(N_STATES), *samples))
 
 
-def assert_close(a, b, rtol=RTOL, atol=ATOL):
-    np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
+assert_close = functools.partial(helpers.assert_close, rtol=RTOL, atol=ATOL)  # this file's default tolerances
 
 
 # --------------------------------------------------------------------------
@@ -210,7 +212,11 @@ def test_friction_enters_as_leg_force(batch):
     (x, xd, xdd, tau, d), r = batch
     i = ROWS["friction"]
     assert_close(r["fd"][i], r["fd_nofric"][i], rtol=1e-12, atol=1e-12)  # −c l̇ on each actuator
-    assert np.max(np.abs(r["fd"][i] - r["fd_nofric"][0 * i])) > 0  # sanity: rows differ
+    # and friction matters here: it changes ÿ by M⁻¹ Jᵀ (c J ẋ) (Euler–Lagrange terms), far above the tolerance
+    c = 5.0  # the friction row of _row_params
+    friction_term = np.linalg.solve(r["M_ref"][i], r["J_ref"][i].T @ (c * r["J_ref"][i] @ xd[i]))
+    assert_close(r["fd_nofric_same_tau"][i] - r["fd"][i], friction_term, rtol=1e-9, atol=1e-10)
+    assert np.max(np.abs(friction_term)) > 1e-3
     assert_close(r["inv_fwd"][i], tau[i], atol=1e-9)
 
 
@@ -318,23 +324,14 @@ def test_gradients_against_central_differences():
     p = P._replace(leg_friction=_f64(1.5))
     loss = jax.jit(_loss)
     g_p, g_x, g_xd, g_tau = jax.jit(jax.grad(_loss, argnums=(0, 1, 2, 3)))(p, x, xd, tau)
-    h = 1e-6
-
-    def fd_vec(f, v):
-        out = []
-        for k in range(v.size):
-            e = np.zeros_like(v)
-            e.flat[k] = h
-            out.append((float(f(v + e)) - float(f(v - e))) / (2 * h))
-        return np.array(out).reshape(v.shape)
-
-    np.testing.assert_allclose(g_x, fd_vec(lambda v: loss(p, v, xd, tau), x), rtol=1e-6, atol=1e-8)
-    np.testing.assert_allclose(g_xd, fd_vec(lambda v: loss(p, x, v, tau), xd), rtol=1e-6, atol=1e-8)
-    np.testing.assert_allclose(g_tau, fd_vec(lambda v: loss(p, x, xd, v), tau), rtol=1e-6, atol=1e-8)
+    fd = functools.partial(helpers.central_difference, eps=1e-6)
+    tol = dict(rtol=1e-6, atol=1e-8)
+    helpers.assert_close(g_x, fd(lambda v: loss(p, v, xd, tau), x), **tol, what="x")
+    helpers.assert_close(g_xd, fd(lambda v: loss(p, x, v, tau), xd), **tol, what="xd")
+    helpers.assert_close(g_tau, fd(lambda v: loss(p, x, xd, v), tau), **tol, what="tau")
     for name in ("r_a", "r_b", "m1", "e2", "I1", "mp", "com_p", "inertia_p", "leg_friction"):
-        v0 = np.asarray(getattr(p, name), dtype=float)
-        fd = fd_vec(lambda v: loss(p._replace(**{name: _f64(v)}), x, xd, tau), v0)
-        np.testing.assert_allclose(getattr(g_p, name), fd, rtol=1e-6, atol=1e-8, err_msg=name)
+        g_fd = fd(lambda v: loss(p._replace(**{name: v}), x, xd, tau), getattr(p, name))
+        helpers.assert_close(getattr(g_p, name), g_fd, **tol, what=name)
     assert all(np.all(np.isfinite(np.asarray(l))) for l in jax.tree_util.tree_leaves(g_p))
 
 
