@@ -55,8 +55,12 @@ def _float_dtype():
 
 
 def _v(x):
-    """A per-coordinate gain (3,): one value for all coordinates, or one per coordinate."""
-    return jnp.broadcast_to(jnp.asarray(x, dtype=_float_dtype()), (3,))
+    """A per-coordinate gain: a vector (n,) is kept (any n), a scalar becomes (3,).
+
+    For n ≠ 3 pass every per-coordinate argument of a design helper as an (n,) sequence.
+    """
+    a = jnp.asarray(x, dtype=_float_dtype())
+    return a if a.ndim == 1 else jnp.broadcast_to(a, (3,))
 
 
 def _s(x):
