@@ -59,6 +59,41 @@ def harmonic_disturbance(amplitude, omega, phase) -> Partial:
     return Partial(_harmonic_eval, *args)
 
 
+def _multisine_eval(offset, amplitude, omega, phase, t):
+    arg = omega * t + phase
+    return Reference(
+        y=offset + jnp.sum(amplitude * jnp.sin(arg), axis=0),
+        yd=jnp.sum(amplitude * omega * jnp.cos(arg), axis=0),
+        ydd=-jnp.sum(amplitude * omega**2 * jnp.sin(arg), axis=0),
+    )
+
+
+def multisine_reference(offset, amplitude, omega, phase) -> Partial:
+    """``y_d(t) = offset + Σ_k a_k ⊙ sin(ω_k t + φ_k)`` with exact derivatives; offset (n,), the rest (K, n)."""
+    offset = jnp.asarray(offset, dtype=float)
+    args = [jnp.atleast_2d(jnp.asarray(a, dtype=float)) for a in (amplitude, omega, phase)]
+    args = jnp.broadcast_arrays(*args)
+    return Partial(_multisine_eval, offset, *args)
+
+
+def _step_harmonic_eval(step_time, step_amplitude, rise, amplitude, omega, phase, t):
+    steps = step_amplitude * 0.5 * (1.0 + jnp.tanh((t - step_time) / rise))
+    return jnp.sum(steps, axis=0) + jnp.sum(amplitude * jnp.sin(omega * t + phase), axis=0)
+
+
+def step_harmonic_disturbance(step_time, step_amplitude, rise, amplitude, omega, phase) -> Partial:
+    """Steps plus multi-sines: ``d(t) = Σ_j a_j ⊙ S((t − τ_j)/ρ) + Σ_k b_k ⊙ sin(ω_k t + φ_k)``.
+
+    ``S(x) = (1 + tanh x)/2`` is a step smoothed over the rise time ``ρ`` [s]
+    (a few control periods: a drive's force cannot jump, and RK4 stays
+    accurate); step args (J, n), sine args (K, n), ``rise`` a scalar.
+    """
+    st = [jnp.atleast_2d(jnp.asarray(a, dtype=float)) for a in (step_time, step_amplitude)]
+    sn = [jnp.atleast_2d(jnp.asarray(a, dtype=float)) for a in (amplitude, omega, phase)]
+    return Partial(_step_harmonic_eval, *jnp.broadcast_arrays(*st), jnp.asarray(rise, dtype=float),
+                   *jnp.broadcast_arrays(*sn))
+
+
 def _mapped_eval(fn, params, inner, t):
     """y(t) = fn(params, p(t)) with derivatives by forward-mode autodiff."""
 
@@ -101,7 +136,7 @@ class Scenario(NamedTuple):
     state0: Array
     reference: Partial
     disturbance: Optional[Partial]
-    config: SimConfig  # static
+    config: SimConfig  # static (its ``actuator`` holds the drive limits, see jaxrobot.sim)
 
 
 def run(scenario: Scenario, controller, gains, **overrides):
@@ -126,10 +161,19 @@ class Perturbation(NamedTuple):
     mass_scale: Array  # () true-plant inertia factor (1 = nominal)
     initial_error: Array  # (n,) offset added to the initial controlled coordinates
     noise_std: Array  # (2, n) measurement-noise std on (y, ẏ)
+    step_time: Any = None  # (J, n) times of the disturbance steps [s] (None: no steps)
+    step_amplitude: Any = None  # (J, n) their heights
 
 
 class SamplerConfig(NamedTuple):
-    """Ranges of the random perturbations (static)."""
+    """Ranges of the random perturbations (static).
+
+    The disturbance is ``harmonics`` sines with amplitudes summing to
+    ``amplitude_scale`` × nominal, frequencies in ``omega_range``; with
+    ``steps > 0`` it also gets that many smoothed steps per coordinate at times
+    U(step_window) of height ± U(step_scale) × nominal (the steps-plus-multi-sines
+    family of :func:`step_harmonic_disturbance`).
+    """
 
     amplitude_scale: tuple = (0.0, 2.0)  # × the nominal disturbance amplitude
     omega_range: tuple = (0.5 * np.pi, 4.0 * np.pi)  # [rad/s]
@@ -137,6 +181,29 @@ class SamplerConfig(NamedTuple):
     initial_error: Any = 0.0  # half-width of U(−a, a) per coordinate (scalar or (n,))
     noise_std: Any = 0.0  # (2, n) or scalar
     harmonics: int = 1
+    steps: int = 0  # steps per coordinate (0: the harmonic family only)
+    step_scale: tuple = (0.5, 1.0)  # |height| × the nominal amplitude
+    step_window: tuple = (0.5, 3.5)  # [s] the step times are U(window)
+    step_rise: float = 0.005  # [s] rise time of each smoothed step
+
+
+def check_sampler(cfg: "SamplerConfig") -> None:
+    """Raise ``ValueError`` for ranges that make no physical sense (negative masses, reversed bounds)."""
+    lo, hi = cfg.amplitude_scale
+    if not (0 <= lo <= hi and np.isfinite(hi)):
+        raise ValueError(f"amplitude_scale must satisfy 0 <= lo <= hi < inf, got {cfg.amplitude_scale}")
+    if not 0 <= cfg.mismatch < 1:
+        raise ValueError(f"mismatch must be in [0, 1) (true inertia × U(1 − m, 1 + m) > 0), got {cfg.mismatch}")
+    if not (0 < cfg.omega_range[0] <= cfg.omega_range[1]):
+        raise ValueError(f"omega_range must satisfy 0 < lo <= hi, got {cfg.omega_range}")
+    if np.any(np.asarray(cfg.noise_std, dtype=float) < 0) or np.any(np.asarray(cfg.initial_error, dtype=float) < 0):
+        raise ValueError("noise_std and initial_error must be >= 0")
+    if int(cfg.harmonics) < 1 or int(cfg.steps) < 0:
+        raise ValueError(f"harmonics must be >= 1 and steps >= 0, got {cfg.harmonics}, {cfg.steps}")
+    if cfg.steps and not (cfg.step_rise > 0 and 0 <= cfg.step_scale[0] <= cfg.step_scale[1]
+                          and cfg.step_window[0] <= cfg.step_window[1]):
+        raise ValueError(f"step settings make no sense: scale {cfg.step_scale}, window {cfg.step_window}, "
+                         f"rise {cfg.step_rise}")
 
 
 def sample_perturbations(key: Array, n_samples: int, nominal_amplitude: Array, cfg: SamplerConfig = SamplerConfig()) -> Perturbation:
@@ -154,19 +221,32 @@ def sample_perturbations(key: Array, n_samples: int, nominal_amplitude: Array, c
     half = jnp.broadcast_to(jnp.asarray(cfg.initial_error, dtype=float), (n,))
     err = jax.random.uniform(k_e, (n_samples, n), minval=-1.0, maxval=1.0) * half
     noise = jnp.broadcast_to(jnp.asarray(cfg.noise_std, dtype=float), (n_samples, 2, n))
-    return Perturbation(amp, omega, phase, mass, err, noise)
+    if not cfg.steps:
+        return Perturbation(amp, omega, phase, mass, err, noise)
+    # Extra keys from a fold-in, so that the harmonic part equals that of steps = 0.
+    k_t, k_a, k_s = jax.random.split(jax.random.fold_in(key, 7919), 3)
+    J = int(cfg.steps)
+    times = jax.random.uniform(k_t, (n_samples, J, n), minval=cfg.step_window[0], maxval=cfg.step_window[1])
+    height = jax.random.uniform(k_a, (n_samples, J, n), minval=cfg.step_scale[0], maxval=cfg.step_scale[1])
+    signs = jnp.where(jax.random.bernoulli(k_s, 0.5, (n_samples, J, n)), 1.0, -1.0)
+    return Perturbation(amp, omega, phase, mass, err, noise, times, amp0 * height * signs)
 
 
-def perturbed_inputs(scenario: Scenario, scale_inertia, pert: Perturbation, key: Array):
+def perturbed_inputs(scenario: Scenario, scale_inertia, pert: Perturbation, key: Array, step_rise: float = 0.005):
     """Turn ONE perturbation into simulate() inputs: (plant_params, state0, disturbance, noise).
 
     ``scale_inertia(params, factor)`` is the robot's inertia-scaling function.
     Vmap this together with the simulation over a batch of perturbations and keys.
+    A perturbation with steps gets :func:`step_harmonic_disturbance` (rise time ``step_rise`` [s]).
     """
     pp = scale_inertia(scenario.plant_params, pert.mass_scale)
     y0, yd0 = scenario.plant.output(scenario.plant_params, scenario.state0)
     state0 = scenario.plant.init_state(pp, y0 + pert.initial_error, yd0)
-    dist = harmonic_disturbance(pert.dist_amplitude, pert.dist_omega, pert.dist_phase)
+    if pert.step_time is None:
+        dist = harmonic_disturbance(pert.dist_amplitude, pert.dist_omega, pert.dist_phase)
+    else:
+        dist = step_harmonic_disturbance(pert.step_time, pert.step_amplitude, step_rise,
+                                         pert.dist_amplitude, pert.dist_omega, pert.dist_phase)
     n_steps = scenario.config.n_steps
     noise = jax.random.normal(key, (n_steps, 2, y0.shape[0])) * pert.noise_std
     return pp, state0, dist, noise

@@ -6,6 +6,29 @@ which is held constant (zero-order hold) while the plant is integrated over
 ``[t_k, t_k + dt]`` with ``substeps`` fixed RK4 steps of ``h = dt / substeps``.
 The disturbance ``d(t)`` is evaluated at the RK4 stage times.
 
+Actuators in the loop. ``SimConfig.actuator`` (an :class:`Actuator`, or None
+for an ideal drive) sits between the controller and the plant, as a drive does.
+At ``t_k`` the controller demands ``u_k^dem``; the drive accepts
+
+    a_k = clip(clip(u_k^dem, a_{k−1} − r·dt, a_{k−1} + r·dt), −ū, ū)
+
+(slew-rate limit r [unit/s] around the last accepted value, then the magnitude
+limit ū; ``a_{−1} = 0``), and the plant receives ``u_k = a_k`` over
+``[t_k, t_k + dt)``, or ``u_k = a_{k−1}`` with a one-period transport delay
+(``delay=1``; ``u_0 = 0``). Both sides see the truth: the next
+:class:`~jaxrobot.control.base.Observation` carries ``u_applied`` (the input
+the plant received over the last period, zeros at k = 0; an observer must
+integrate its model with this one, not with what it asked for) and
+``saturated`` (n_u,) bool (the drive changed the last demand: limit or slew),
+which integrating controllers use for anti-windup. The trajectory records the
+applied ``u``, the demand ``u_demand`` and ``saturated`` (N,) (any input
+limited at that instant). Robot scenarios attach their spec's limits
+(``RobotSpec.actuator_limit``) to their config by default; pass
+``actuator=None`` to the scenario factory (or ``config._replace(actuator=None)``)
+for an ideal, unlimited drive. Clipping is exact (``u`` unchanged while inside
+the limits), so a run that never reaches a limit is bit-identical to one
+without limits.
+
 Divergence never raises inside ``jit``: a sample whose state becomes
 non-finite (or leaves ``|state| < bound``) is frozen at its last good state,
 its input is zeroed, and the trajectory carries ``diverged`` and
@@ -36,6 +59,30 @@ from jaxrobot import results as results_lib  # issue #16: per-sample result code
 Array = Any
 
 
+class Actuator(NamedTuple):
+    """Drive model between controller and plant (static, hashable: tuples or floats).
+
+    limit: ``|u_i| ≤ limit_i`` [actuator unit], scalar or one per input; inf = none.
+    slew: ``|a_k − a_{k−1}| ≤ slew_i · dt`` [actuator unit / s]; inf = none.
+    delay: 0, or 1 for a one-control-period transport delay.
+    """
+
+    limit: Any = math.inf
+    slew: Any = math.inf
+    delay: int = 0
+
+
+def check_actuator(act: "Actuator") -> None:
+    """Raise ``ValueError`` for a limit or slew rate that is not > 0, or a delay other than 0 or 1."""
+    for name in ("limit", "slew"):
+        v = np.asarray(getattr(act, name), dtype=float)
+        if v.ndim > 1 or np.any(np.isnan(v)) or np.any(v <= 0):
+            raise ValueError(f"actuator {name} must be > 0 (inf for none), a scalar or one per input, "
+                             f"got {getattr(act, name)!r}")
+    if act.delay not in (0, 1):
+        raise ValueError(f"actuator delay must be 0 or 1 control period, got {act.delay!r}")
+
+
 class SimConfig(NamedTuple):
     """Static settings of a simulation (hashable; pass as a static argument)."""
 
@@ -45,6 +92,7 @@ class SimConfig(NamedTuple):
     remat: Optional[str] = None  # None | "step" | "segment"
     bound: float = 1e6  # |state| above this counts as divergence
     unroll_rk4: bool = False  # True: inline the 4 stages (faster runs at large batch, slower compiles)
+    actuator: Optional[Actuator] = None  # drive limits/slew/delay; None: ideal drive (u applied as demanded)
 
     @property
     def n_steps(self) -> int:
@@ -59,13 +107,15 @@ class Trajectory(NamedTuple):
     y: Array  # (N, n) true controlled coordinates
     yd: Array  # (N, n) true rates
     ref: Reference  # each (N, n)
-    u: Array  # (N, n_u) input held over [t_k, t_k + dt)
+    u: Array  # (N, n_u) input the plant received over [t_k, t_k + dt) (after the drive)
     d: Array  # (N, n) generalized disturbance at t_k
     info: dict  # controller's info, each (N, ...)
     extras: dict  # plant's extras, each (N, ...)
     final_state: Array  # (n_s,)
     diverged: Array  # () bool
     t_diverged: Array  # () first time the state was non-finite, inf if never
+    u_demand: Array  # (N, n_u) the controller's demand at t_k (before the drive)
+    saturated: Array  # (N,) bool: the drive limited some input's demand at t_k (limit or slew)
     # issue #16 (jaxrobot/results.py): first time each result code was flagged, and the first code
     t_result: Array  # (K,) per code of results.NAMES, inf if never (OK: inf)
     result: Array  # () int32 code that happened first, results.OK if none
@@ -93,6 +143,10 @@ def check_config(config: SimConfig) -> None:
         raise ValueError(f"horizon {config.horizon!r} s is not a whole number of control periods dt={config.dt!r} s")
     if config.remat not in (None, "step", "segment"):
         raise ValueError(f"remat must be None, 'step' or 'segment', got {config.remat!r}")
+    if config.actuator is not None:
+        if not isinstance(config.actuator, Actuator):
+            raise ValueError(f"SimConfig.actuator must be an Actuator or None, got {type(config.actuator).__name__}")
+        check_actuator(config.actuator)
 
 
 def rk4_step(f: Callable[[Array, Array], Array], x: Array, t: Array, h: float) -> Array:
@@ -184,24 +238,38 @@ def simulate(
     def model_fn(y, yd):
         return plant.control_model(model_params, y, yd)
 
-    def measure(state, t, eta):
+    def measure(state, t, eta, u_applied, saturated):
         y, yd = plant.output(plant_params, state)
         if eta is not None:
             y, yd = y + eta[0], yd + eta[1]
-        return Observation(t=t, y=y, yd=yd, ref=reference(t))
+        return Observation(t=t, y=y, yd=yd, ref=reference(t), u_applied=u_applied, saturated=saturated)
 
     dtype = state0.dtype
     t_start = jnp.asarray(t0, dtype)
     eta0 = None if noise is None else noise[0]
-    cstate0 = controller.init(gains, measure(state0, t_start, eta0), model_fn)
+    n_u = plant.control_model(model_params, y0, yd0).B.shape[1]
+    u_zero = jnp.zeros((n_u,), dtype)
+    sat_none = jnp.zeros((n_u,), bool)
+    cstate0 = controller.init(gains, measure(state0, t_start, eta0, u_zero, sat_none), model_fn)
+    act = config.actuator
+
+    def drive(u_dem, a_prev):
+        """(accepted a_k, plant input u_k, limited (n_u,) bool) of the demand, see the module docstring."""
+        if act is None:
+            return u_dem, u_dem, sat_none
+        r = jnp.asarray(act.slew, dtype) * dt
+        lim = jnp.asarray(act.limit, dtype)
+        a = jnp.clip(jnp.clip(u_dem, a_prev - r, a_prev + r), -lim, lim)
+        return a, (a_prev if act.delay else a), a != u_dem
 
     def step(carry, xs):
-        state, cstate, ok, t_div = carry
+        state, cstate, ok, t_div, u_last, a_last, sat_last = carry
         k, eta = xs
         t = t_start + k * dt
-        obs = measure(state, t, eta)
-        u, cstate_new, info = controller.step(gains, cstate, obs, model_fn, dt)
-        u = jnp.where(ok, u, jnp.zeros_like(u))
+        obs = measure(state, t, eta, u_last, sat_last)
+        u_dem, cstate_new, info = controller.step(gains, cstate, obs, model_fn, dt)
+        u_dem = jnp.where(ok, u_dem, jnp.zeros_like(u_dem))
+        a, u, sat = drive(u_dem, a_last)
 
         def f(tau, x):
             return plant.dynamics(plant_params, x, u, disturbance(tau))
@@ -211,7 +279,7 @@ def simulate(
         for i in range(sub):
             x = integrate(f, x, t + i * h, h)
         x = plant.project(plant_params, x)
-        good = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.abs(x) < config.bound) & jnp.all(jnp.isfinite(u))
+        good = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.abs(x) < config.bound) & jnp.all(jnp.isfinite(u_dem))
         ok_new = ok & good
         t_div = jnp.where(ok & ~good, t + dt, t_div)
         x_safe = jnp.where(ok_new, x, state)
@@ -220,13 +288,13 @@ def simulate(
         d_t = disturbance(t)
         record = dict(
             t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u, d=d_t, info=info,
-            extras=plant.extras(plant_params, state, u, d_t),
+            extras=plant.extras(plant_params, state, u, d_t), u_demand=u_dem, saturated=jnp.any(sat),
         )
         # issue #16: plant health flags (no gradient: comparisons of the true state)
         record["health"] = results_lib.health_vector(plant.health(plant_params, jax.lax.stop_gradient(state)))
-        return (x_safe, cstate_safe, ok_new, t_div), record
+        return (x_safe, cstate_safe, ok_new, t_div, u, a, sat), record
 
-    carry0 = (state0, cstate0, jnp.asarray(True), jnp.asarray(jnp.inf, dtype))
+    carry0 = (state0, cstate0, jnp.asarray(True), jnp.asarray(jnp.inf, dtype), u_zero, u_zero, sat_none)
     ks = jnp.arange(n_steps, dtype=dtype)
     xs = (ks, noise)
 
@@ -245,7 +313,7 @@ def simulate(
         body = jax.checkpoint(step) if config.remat == "step" else step
         carry, rec = jax.lax.scan(body, carry0, xs)
 
-    final_state, _, ok, t_div = carry
+    final_state, _, ok, t_div = carry[:4]
     # issue #16: first flagged time per code (t at the start of the period), NON_FINITE from t_diverged
     health = rec.pop("health")
     t_result = jnp.min(jnp.where(health, rec["t"][:, None], jnp.inf), axis=0).at[results_lib.NON_FINITE].set(t_div)
@@ -253,7 +321,7 @@ def simulate(
     return Trajectory(
         t=rec["t"], state=rec["state"], y=rec["y"], yd=rec["yd"], ref=rec["ref"], u=rec["u"],
         d=rec["d"], info=rec["info"], extras=rec["extras"], final_state=final_state,
-        diverged=~ok, t_diverged=t_div,
+        diverged=~ok, t_diverged=t_div, u_demand=rec["u_demand"], saturated=rec["saturated"],
         t_result=t_result, result=results_lib.first_code(t_result),  # issue #16
     )
 

@@ -40,12 +40,29 @@ class Observation(NamedTuple):
     y: Array  # (n,) measured controlled coordinates
     yd: Array  # (n,) measured rates
     ref: Reference
+    # The drive's side (jaxrobot.sim, "Actuators in the loop"); None when no simulator fills them in.
+    u_applied: Any = None  # (n_u,) input the plant received over the last period (zeros at t_0)
+    saturated: Any = None  # (n_u,) bool: the drive limited the last demand (limit or slew): anti-windup
 
 
 class Controller(NamedTuple):
     init: Callable[..., Any]
     step: Callable[..., tuple[Array, Any, dict]]
     validate: Callable[[Any], None] = lambda gains: None
+
+
+def integration_gate(obs: Observation, dtype=float) -> Array:
+    """Conditional-integration (anti-windup) factor: 0 if the drive limited the last demand, else 1.
+
+    Integrating controllers multiply their integrator increment by it, so an
+    integral term (or an adaptive law) does not wind up while the actuator
+    cannot deliver what was asked. ``obs.saturated`` is None outside the
+    simulator: always 1. The flag refers to the previous period (the
+    controller cannot know the drive's limit), a one-step lag.
+    """
+    if obs.saturated is None:
+        return jnp.ones((), dtype)
+    return 1.0 - jnp.any(obs.saturated).astype(dtype)
 
 
 # --------------------------------------------------------------------------

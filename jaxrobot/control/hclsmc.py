@@ -13,7 +13,10 @@ sliding-mode disturbance observer (:mod:`jaxrobot.control.observer`) when
 ``observer=True``, else ``d̂ = 0``.
 
 Discretisation: the integral ``∫e`` is accumulated by forward Euler at the
-control period (``I_{k+1} = I_k + dt e_k``) and starts at 0 (so
+control period (``I_{k+1} = I_k + g_k dt e_k``) and starts at 0. Anti-windup by
+conditional integration: ``g_k = 0`` while the drive limited the last demand
+(``Observation.saturated``, :func:`base.integration_gate`), else 1. The observer
+integrates the applied input (``Observation.u_applied``). (So
 ``s(0) = ė(0) + Λ1 e(0)``: the reaching phase is part of the response, as in
 the seed). No ``sign`` appears in this law, so ``sign_eps`` is accepted for a
 uniform factory signature and has no effect.
@@ -40,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrobot.control import observer as obs_lib
-from jaxrobot.control.base import Controller, check_positive
+from jaxrobot.control.base import Controller, check_positive, integration_gate
 from jaxrobot.control.reaching import double_hyperbolic
 
 Array = Any
@@ -133,7 +136,7 @@ def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_subst
         ref = obs.ref
         e, ed = obs.y - ref.y, obs.yd - ref.yd
         if observer:
-            ostate = obs_lib.advance(observer_gains(gains), state.obs, obs.yd, dt, n_sub)
+            ostate = obs_lib.advance(observer_gains(gains), state.obs, obs.yd, dt, n_sub, u_applied=obs.u_applied)
             d_hat = obs_lib.estimate(ostate, model.M)
         else:
             d_hat = jnp.zeros_like(e)
@@ -141,8 +144,9 @@ def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_subst
         R = double_hyperbolic(s, g.k1, g.alpha, g.k2, g.beta, g.p)
         F = model.M @ (ref.ydd - g.lam1 * ed - g.lam2 * e - R) + model.h - d_hat
         u = jnp.linalg.solve(model.B, F)
-        new_obs = obs_lib.record(ostate, model.M, model.h, F, obs.yd) if observer else ()
-        new_state = HCLSMCState(integral=state.integral + dt * e, obs=new_obs)
+        new_obs = obs_lib.record(ostate, model.M, model.h, F, obs.yd, model.B) if observer else ()
+        gate = integration_gate(obs, e.dtype)
+        new_state = HCLSMCState(integral=state.integral + (gate * dt) * e, obs=new_obs)
         return u, new_state, {"s": s, "F": F, "d_hat": d_hat}
 
     return Controller(init=init, step=step, validate=validate)

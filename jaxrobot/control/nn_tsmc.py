@@ -52,6 +52,10 @@ Discretisation (the controller runs at the sampled period ``dt``): ``F`` uses
 the current ``Ŵ_k, K̂_k``; then ``Ŵ_{k+1} = (Ŵ_k + dt Γ_w φ s̄ᵀ)/(1 + dt σ Γ_w)``
 (the leak is integrated implicitly, so it is stable for any ``σ Γ_w dt``, and a
 norm bound ``|Ŵ| ≤ sup|φ||s̄|/σ`` holds exactly), ``K̂_{k+1} = K̂_k + dt γ_K |s̄|``.
+Anti-windup: while the drive limited the last demand (``Observation.saturated``)
+both adaptive laws stop (the increments are multiplied by
+:func:`base.integration_gate`; the leak keeps acting): the error growth is then
+the actuator's doing, not a force the network should learn, and ``K̂`` only grows.
 
 Gradient safety. ``r − 1`` and ``2 − r`` lie in (0, 1), so ``|ė|^(r−1)`` and
 ``ė^[2−r]`` are finite at ``ė = 0`` but have infinite slope there; they go
@@ -121,7 +125,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrobot.control import rbf
-from jaxrobot.control.base import Controller, Observation, abs_pow, check_positive, safe_abs, sig_pow, sign
+from jaxrobot.control.base import Controller, Observation, abs_pow, check_positive, integration_gate, safe_abs, sig_pow, sign
 from jaxrobot.plant import apply_input_matrix_inverse
 
 Array = Any
@@ -241,9 +245,10 @@ def nn_tsmc(
         # s̄ = M⁻¹ D s: the sliding variable as the force error drives it (ṡ = D M⁻¹ f̃ + ...).
         s_bar = jnp.linalg.solve(model.M, (r / gam) * abs_pow(ed, r - 1.0) * s)
         W_new = state.W
+        gdt = integration_gate(obs, e.dtype) * dt
         if use_network:
-            W_new = (state.W + dt * gains.gamma_w * jnp.outer(phi, s_bar)) / (1.0 + dt * gains.sigma * gains.gamma_w)
-        k_new = state.k_hat + dt * gains.gamma_k * safe_abs(s_bar) if adapt_gain else state.k_hat
+            W_new = (state.W + gdt * gains.gamma_w * jnp.outer(phi, s_bar)) / (1.0 + dt * gains.sigma * gains.gamma_w)
+        k_new = state.k_hat + gdt * gains.gamma_k * safe_abs(s_bar) if adapt_gain else state.k_hat
         ss = jnp.sum(state.W**2)
         w_norm = jnp.where(ss == 0, 0.0, jnp.sqrt(jnp.where(ss == 0, 1.0, ss)))
         info = {"s": s, "F": F, "d_hat": f_hat, "k_hat": state.k_hat, "w_norm": w_norm}

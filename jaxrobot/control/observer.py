@@ -22,8 +22,16 @@ measurements, by ``substeps`` forward-Euler sub-steps (explicit Euler needs
 ``c·dt/substeps`` well below 2, and ``sinh`` raises the local slope far from
 ``ε = 0``); the estimate used at ``t_k`` then contains the measurement at
 ``t_k``. After the control law has produced ``F = B u``, :func:`record` stores
-``f0 = M⁻¹(F − h)`` and ``ẏ_k``. The first call does not advance (there was no
-previous period).
+``f0 = M⁻¹(F − h)``, ``M⁻¹B``, ``M⁻¹h`` and ``ẏ_k``. The first call does not
+advance (there was no previous period).
+
+Applied, not demanded, input. A drive may clip, slew-limit or delay the demand
+(:mod:`jaxrobot.sim`); integrating ``f0`` of the demand would then attribute
+the difference ``M⁻¹B (u_dem − u_applied)`` to the disturbance and ``d̂``
+would wind up by it. :func:`advance` therefore takes ``u_applied`` (the input
+the plant really received over the last period, ``Observation.u_applied``)
+and integrates ``f0 = M⁻¹B u_applied − M⁻¹h`` with the model stored at the
+last instant; without it (None) it falls back to the demand's ``f0``.
 """
 from __future__ import annotations
 
@@ -52,7 +60,9 @@ class ObserverGains(NamedTuple):
 class ObserverState(NamedTuple):
     z1: Array  # (n,) rate estimate
     z2: Array  # (n,) estimate of D = M⁻¹ d
-    f0: Array  # (n,) M⁻¹(B u − h) of the input held since the last instant
+    f0: Array  # (n,) M⁻¹(B u − h) of the input demanded at the last instant
+    gain_u: Array  # (n, n_u) M⁻¹B at the last instant
+    bias: Array  # (n,) M⁻¹h at the last instant
     yd_prev: Array  # (n,) rate measured at the last instant
     active: Array  # () 0 before the first period, 1 after
 
@@ -82,26 +92,36 @@ def injection(gains: ObserverGains, eps: Array) -> Array:
 def init(yd: Array) -> ObserverState:
     """Start at ``z1 = ẏ(0)`` (ε = 0) and ``z2 = 0`` (no prior on the disturbance)."""
     zero = jnp.zeros_like(yd)
-    return ObserverState(z1=yd, z2=zero, f0=zero, yd_prev=yd, active=jnp.zeros((), yd.dtype))
+    return ObserverState(z1=yd, z2=zero, f0=zero, gain_u=jnp.zeros(yd.shape * 2, yd.dtype), bias=zero,
+                         yd_prev=yd, active=jnp.zeros((), yd.dtype))
 
 
-def advance(gains: ObserverGains, state: ObserverState, yd: Array, dt: float, substeps: int = 4) -> ObserverState:
-    """Integrate the observer over the last control period; ``yd`` is the new rate measurement."""
+def advance(gains: ObserverGains, state: ObserverState, yd: Array, dt: float, substeps: int = 4,
+            u_applied: Array | None = None) -> ObserverState:
+    """Integrate the observer over the last control period; ``yd`` is the new rate measurement,
+    ``u_applied`` (n_u,) the input the plant received over that period (None: the demanded one)."""
     h = state.active * (dt / substeps)
     z1, z2 = state.z1, state.z2
+    f0 = state.f0 if u_applied is None else state.gain_u @ u_applied - state.bias
     for j in range(substeps):
         # ẏ at the start of sub-step j, linear between the two samples
         w = j / substeps
         eps = z1 - ((1.0 - w) * state.yd_prev + w * yd)
         U = injection(gains, eps)
-        z1, z2 = z1 + h * (state.f0 + z2 - U), z2 - h * gains.L * U
+        z1, z2 = z1 + h * (f0 + z2 - U), z2 - h * gains.L * U
     return state._replace(z1=z1, z2=z2)
 
 
-def record(state: ObserverState, M: Array, h: Array, F: Array, yd: Array) -> ObserverState:
-    """Store ``f0 = M⁻¹(F − h)`` of the input just computed (``F = B u``) and ``ẏ_k``."""
-    f0 = jnp.linalg.solve(M, F - h)
-    return state._replace(f0=f0, yd_prev=yd, active=jnp.ones_like(state.active))
+def record(state: ObserverState, M: Array, h: Array, F: Array, yd: Array, B: Array | None = None) -> ObserverState:
+    """Store ``f0 = M⁻¹(F − h)`` of the input just computed (``F = B u``), ``ẏ_k`` and, given
+    the input matrix ``B``, ``M⁻¹B`` and ``M⁻¹h`` (for :func:`advance` with the applied input)."""
+    if B is None:
+        f0 = jnp.linalg.solve(M, F - h)
+        return state._replace(f0=f0, yd_prev=yd, active=jnp.ones_like(state.active))
+    n_u = B.shape[1]
+    X = jnp.linalg.solve(M, jnp.concatenate([B, (F - h)[:, None], h[:, None]], axis=1))
+    return state._replace(f0=X[:, n_u], gain_u=X[:, :n_u], bias=X[:, n_u + 1], yd_prev=yd,
+                          active=jnp.ones_like(state.active))
 
 
 def estimate(state: ObserverState, M: Array) -> Array:

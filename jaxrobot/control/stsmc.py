@@ -10,7 +10,9 @@ second-order sliding mode (Levant 1993). A sufficient tuning for
 ``s = ṡ = 0`` in finite time and, on the surface, ``e`` decays like ``e^{−λt}``.
 
 ``w`` is integrated by forward Euler at the control period
-(``w_{k+1} = w_k − dt k_b sign(s_k)``), starting at 0. ``sign`` is exact for
+(``w_{k+1} = w_k − g_k dt k_b sign(s_k)``), starting at 0; ``g_k = 0`` while the
+drive limited the last demand (conditional-integration anti-windup,
+:func:`base.integration_gate`), else 1. ``sign`` is exact for
 ``sign_eps=None`` (chattering of order ``k_b dt`` in ``w``, the
 sampled-data accuracy ``s = O(dt²)``), or ``tanh(s/ε)`` for tuning by gradient;
 ``|s|^(1/2)`` uses the gradient-safe power.
@@ -30,7 +32,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
-from jaxrobot.control.base import Controller, abs_pow, check_gain_length, check_vector_gains, sign
+from jaxrobot.control.base import Controller, abs_pow, check_gain_length, check_vector_gains, integration_gate, sign
 
 Array = Any
 
@@ -65,7 +67,7 @@ def stsmc(sign_eps: float | None = None) -> Controller:
         v = -gains.k_a * abs_pow(s, 0.5) * sg + state.w
         F = model.M @ (ref.ydd - gains.lam * ed + v) + model.h
         u = jnp.linalg.solve(model.B, F)
-        new_state = STSMCState(w=state.w - dt * gains.k_b * sg)
+        new_state = STSMCState(w=state.w - (integration_gate(obs, s.dtype) * dt) * gains.k_b * sg)
         return u, new_state, {"s": s, "F": F, "d_hat": jnp.zeros_like(e)}
 
     return Controller(init=init, step=step, validate=validate)

@@ -44,6 +44,11 @@ class RobotSpec(NamedTuple):
       gains: ``{controller name: () -> gains}``, the hand-tuned defaults.
       inverse_kinematics: optional ``(params, y) -> actuated joint values``.
       forward_dynamics: optional ``(params, y, ẏ, u, d=None) -> ÿ`` (n,).
+      effort_budget: the peak-input budget (n,) the hand-tuned gains were designed
+        under (a design rule, below the drive's ``actuator_limit``); empty = the limit.
+      heldout_scenario: name of a scenario (in ``scenarios``) with a second
+        reference trajectory that tuning never trains on (out-of-distribution
+        held-out set); None if the robot has none.
     """
 
     name: str
@@ -65,6 +70,8 @@ class RobotSpec(NamedTuple):
     gains: Mapping[str, Callable[[], Any]] = {}
     inverse_kinematics: Optional[Callable[..., Array]] = None
     forward_dynamics: Optional[Callable[..., Array]] = None
+    effort_budget: tuple = ()
+    heldout_scenario: Optional[str] = None
 
     @property
     def n(self) -> int:
@@ -97,6 +104,10 @@ class RobotSpec(NamedTuple):
         """Actuator limits as a float array (n,)."""
         return np.asarray(self.actuator_limit, dtype=float)
 
+    def budget(self) -> np.ndarray:
+        """The design peak-input budget (n,): ``effort_budget``, or the actuator limit if none is given."""
+        return np.asarray(self.effort_budget or self.actuator_limit, dtype=float)
+
 
 def check_spec(spec: RobotSpec) -> None:
     """Raise ``ValueError`` naming the first inconsistent field of a spec."""
@@ -114,3 +125,8 @@ def check_spec(spec: RobotSpec) -> None:
         raise ValueError(f"robot {spec.name!r}: noise_std must be (std of y, std of ẏ), got {spec.noise_std!r}")
     if not spec.scenarios:
         raise ValueError(f"robot {spec.name!r} needs at least one scenario")
+    if spec.effort_budget and (len(spec.effort_budget) != n or np.any(spec.budget() <= 0)):
+        raise ValueError(f"robot {spec.name!r}: effort_budget must have {n} entries > 0, got {spec.effort_budget!r}")
+    if spec.heldout_scenario is not None and spec.heldout_scenario not in spec.scenarios:
+        raise ValueError(f"robot {spec.name!r}: heldout_scenario {spec.heldout_scenario!r} is not one of "
+                         f"its scenarios {list(spec.scenarios)}")

@@ -65,7 +65,7 @@ from jaxrobot.control import hclsmc as hclsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
 from jaxrobot.robots.spec import RobotSpec
-from jaxrobot.sim import SimConfig
+from jaxrobot.sim import Actuator, SimConfig
 
 Array = Any
 
@@ -759,6 +759,13 @@ plant = Plant(dynamics=dynamics, output=output, control_model=control_model,
 # Scenario U and the robot's spec.
 
 
+# The seed gives no actuator rating; 150 N = 1.25 × the 120 N peak budget the
+# hand-tuned gains were designed under (static holding force ≈ 21 N per leg).
+ACTUATOR_LIMIT = (150.0, 150.0, 150.0)
+EFFORT_BUDGET = (120.0, 120.0, 120.0)
+DRIVE = Actuator(limit=ACTUATOR_LIMIT)
+
+
 def scenario_u(
     horizon: float = 4.0,
     dt: float = 1e-3,
@@ -774,9 +781,15 @@ def scenario_u(
     leg_friction: float = 5.0,
     model_scale: float = 0.9,
     remat: Optional[str] = None,
+    actuator: Optional[Actuator] = DRIVE,
+    reference: Optional[sc.Partial] = None,
 ) -> sc.Scenario:
     """Scenario U of MODELS.md §4 (3UPS/PU, 4 s, initial error, unknown
-    disturbance and leg friction, controller model with masses × 0.9)."""
+    disturbance and leg friction, controller model with masses × 0.9).
+
+    ``actuator``: the drives (default: ±150 N per leg, :data:`ACTUATOR_LIMIT`);
+    None for ideal, unlimited drives. ``reference`` replaces the sinusoid.
+    """
     nominal = default_params()
     plant_params = nominal._replace(leg_friction=jnp.asarray(leg_friction, dtype=float))
     model_params = scale_inertia(nominal._replace(leg_friction=jnp.asarray(0.0)), model_scale)
@@ -786,10 +799,26 @@ def scenario_u(
         plant_params=plant_params,
         model_params=model_params,
         state0=plant.init_state(plant_params, x0, jnp.zeros(3)),
-        reference=sc.sinusoid_reference(ref_offset, ref_amplitude, ref_omega, ref_phase),
+        reference=(sc.sinusoid_reference(ref_offset, ref_amplitude, ref_omega, ref_phase)
+                   if reference is None else reference),
         disturbance=sc.harmonic_disturbance(dist_amplitude, dist_omega, dist_phase),
-        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat),
+        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat, actuator=actuator),
     )
+
+
+def scenario_u2(
+    ref_offset=(0.50, 0.0, 0.0),
+    ref_amplitude=((0.03, 0.10, 0.12), (0.01, 0.04, 0.03)),
+    ref_omega=((0.6 * np.pi, 0.8 * np.pi, 0.7 * np.pi), (2.2 * np.pi, 2.6 * np.pi, 2.0 * np.pi)),
+    ref_phase=((0.0, 0.5, np.pi / 2), (0.0, 0.0, 1.0)),
+    **kwargs,
+) -> sc.Scenario:
+    """Scenario U2: scenario U with a second reference that tuning never sees, a
+    two-tone multi-sine per coordinate (slower main tone, faster second one:
+    peak reference acceleration (0.58 m/s², 3.3, 1.8 rad/s²) vs U's (0.39, 1.5, 1.5)).
+    Keyword arguments as :func:`scenario_u`."""
+    ref = sc.multisine_reference(ref_offset, ref_amplitude, ref_omega, ref_phase)
+    return scenario_u(reference=ref, **kwargs)
 
 
 # The hand-tuned scenario-U gains: how they were chosen (common 120 N peak-force
@@ -821,14 +850,14 @@ SPEC = RobotSpec(
     plant=plant,
     default_params=default_params,
     scale_inertia=scale_inertia,
-    scenarios={"U": scenario_u},
+    scenarios={"U": scenario_u, "U2": scenario_u2},
     coordinates=("z", "alpha", "beta"),
     coordinate_units=("m", "rad", "rad"),
     actuators=("leg 1", "leg 2", "leg 3"),
     actuator_unit="N",
-    # The seed gives no actuator rating; 150 N = 1.25 × the 120 N peak budget the
-    # hand-tuned gains were designed under (static holding force ≈ 21 N per leg).
-    actuator_limit=(150.0, 150.0, 150.0),
+    actuator_limit=ACTUATOR_LIMIT,  # see ACTUATOR_LIMIT above
+    effort_budget=EFFORT_BUDGET,  # the hand tuning's peak-force rule (docs/default_gains.md)
+    heldout_scenario="U2",
     # Scenario U's disturbance amplitudes [N, N·m, N·m] (scaled by the samplers).
     disturbance_amplitude=(2.0, 0.1, 0.1),
     initial_error=0.01,
