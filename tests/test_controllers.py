@@ -16,6 +16,7 @@ from jaxrobot.plant import ControlModel
 from jaxrobot.robots import linear
 from jaxrobot.scenarios import sinusoid_reference
 from jaxrobot.sim import SimConfig, simulate
+from helpers import assert_close, central_difference, fd_steps
 
 NAMES = ["hclsmc_observer", "hclsmc", "ctc", "pd_ff", "fsmc", "stsmc"]
 
@@ -31,17 +32,35 @@ def _state0():
     return jnp.concatenate([Y0, jnp.zeros(3)])
 
 
+def _input_matrix(y):
+    """A pose-dependent, non-identity, well-conditioned B(y) (the linear plant's is I)."""
+    B0 = jnp.array([[1.0, 0.2, 0.0], [0.0, 2.0, 0.1], [0.3, 0.0, 1.5]])
+    return B0 + 0.1 * jnp.diag(jnp.sin(3.0 * y))
+
+
+def _dynamics_b(params, state, u, d):
+    y, yd = state[:3], state[3:]
+    ydd = jnp.linalg.solve(params.M, _input_matrix(y) @ u + d - params.D @ yd - params.K @ y)
+    return jnp.concatenate([yd, ydd])
+
+
+# the coupled plant driven through B(y): M ÿ + D ẏ + K y = B(y) u + d, with its exact control model
+PLANT_B = linear.plant._replace(
+    dynamics=_dynamics_b,
+    control_model=lambda p, y, yd: ControlModel(M=p.M, h=p.D @ yd + p.K @ y, B=_input_matrix(y)))
+
+
 # --------------------------------------------------------------------------
 # Asymptotic tracking with the exact model and no disturbance.
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_tracks_with_exact_model(name):
+def test_tracks_with_exact_model_through_a_non_identity_input_matrix(name):
     ctrl = registry.make(name)
     gains = registry.default_gains(name)
     ctrl.validate(gains)
     cfg = SimConfig(dt=1e-3, horizon=2.5)
-    tr = simulate(linear.plant, ctrl, gains, PLANT, PLANT, _state0(), REF, None, cfg)
+    tr = simulate(PLANT_B, ctrl, gains, PLANT, PLANT, _state0(), REF, None, cfg)
     e = np.abs(np.asarray(tr.error))
     t = np.asarray(tr.t)
     e0 = e[0].max()
@@ -53,8 +72,9 @@ def test_tracks_with_exact_model(name):
     assert late < mid
     for key in ("s", "F", "d_hat"):
         assert tr.info[key].shape == (cfg.n_steps, 3)
-    # u realises F through B = I
-    np.testing.assert_allclose(tr.u, tr.info["F"], rtol=1e-12, atol=1e-12)
+    # u realises the law's generalized force through the pose-dependent B: B(y_k) u_k = F_k
+    Bu = jnp.einsum("kij,kj->ki", jax.vmap(_input_matrix)(tr.y), tr.u)
+    assert_close(Bu, tr.info["F"], rtol=1e-12, atol=1e-12, what="B(y) u vs F")
 
 
 def _zoh_solution(A, B, K, x0, dt, n):
@@ -174,22 +194,15 @@ def test_gradient_matches_finite_differences(name):
     loss = jax.jit(_loss_fn(name))
     grad = jax.jit(jax.grad(_loss_fn(name)))(gains)
     l0 = abs(float(loss(gains)))
+    step = dict(eps=1e-5, min_scale=1e-3)  # h = 1e-5·max(|g|, 1e-3)
+    fd_all, steps = central_difference(loss, gains, **step), fd_steps(gains, **step)
     significant = 0
     for field in gains._fields:
-        g0 = np.asarray(getattr(gains, field), dtype=float)
         gr = np.asarray(getattr(grad, field))
         assert np.all(np.isfinite(gr)), field
-        fd, floor = np.zeros_like(g0), np.zeros_like(g0)
-        for idx in np.ndindex(g0.shape):
-            h = 1e-5 * max(abs(g0[idx]), 1e-3)
-            plus, minus = g0.copy(), g0.copy()
-            plus[idx] += h
-            minus[idx] -= h
-            lp = float(loss(gains._replace(**{field: jnp.asarray(plus)})))
-            lm = float(loss(gains._replace(**{field: jnp.asarray(minus)})))
-            fd[idx] = (lp - lm) / (2 * h)
-            # round-off of the central difference: ~ eps·|loss|/h (×1000 margin)
-            floor[idx] = 1e3 * np.finfo(float).eps * l0 / h
+        fd = getattr(fd_all, field)
+        # round-off of the central difference: ~ eps·|loss|/h (×1000 margin)
+        floor = 1e3 * np.finfo(float).eps * l0 / getattr(steps, field)
         # rtol 1e-4 per component, where the component is above the FD noise floor
         bad = np.abs(gr - fd) > 1e-4 * np.abs(fd) + floor
         assert not np.any(bad), f"{name}.{field}: grad {gr} vs FD {fd} (floor {floor})"
