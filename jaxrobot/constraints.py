@@ -27,9 +27,19 @@ Pseudo-inverse. ``jnp.linalg.pinv`` thresholds singular values below
 (Golub–Pereyra), the exact derivative of ``G⁺`` at constant rank, with no SVD
 derivative inside: gradients are finite for rank-deficient A and at repeated
 singular values. Consistent redundant constraints keep their rank under
-parameter changes, which is the case this serves. ``full_rank=True`` replaces
-the SVD by a Cholesky solve ``G⁺ = Gᵀ (G Gᵀ)⁻¹`` (faster; only for A of full
-row rank, e.g. a parallel robot away from singularities).
+parameter changes, which is the case this serves.
+
+Full row rank (``full_rank=True``, e.g. a parallel robot away from
+singularities). Then ``G⁺ = Gᵀ (G Gᵀ)⁻¹`` and ``G Gᵀ = A M⁻¹ Aᵀ =: S``, so the
+factor drops out altogether::
+
+    X = M⁻¹ Aᵀ (n, m),  S = A X (m, m) SPD,  a = M⁻¹ Q,  c = M⁻¹ C
+    λ = S⁻¹ (b − A a),  μ = S⁻¹ A c
+    Qc_ideal = Aᵀ λ,    Qc_nonideal = C − Aᵀ μ,    q̈ = a + c + X (λ − μ)
+
+two SPD solves (M and S) by the unrolled LDLᵀ of :mod:`jaxrobot.linalg`: no
+LAPACK call, and a block-diagonal M or constant columns of A passed as
+entries (:func:`udwadia_kalaba_entries`) cost only their nonzeros.
 
 Also here: constraint matrices of a holonomic φ(q) by autodiff, Baumgarte's
 stabilised right-hand side and a position/velocity projection onto the
@@ -41,7 +51,9 @@ from typing import Any, Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
-from jax.scipy.linalg import cho_solve, solve_triangular
+from jax.scipy.linalg import solve_triangular
+
+from jaxrobot import linalg
 
 Array = Any
 
@@ -63,7 +75,7 @@ def udwadia_kalaba(
       A: (m, n) constraint matrix, b: (m,), with ``A q̈ = b`` consistent.
       C: (n,) non-ideal constraint force descriptor (e.g. joint friction);
         None for ideal constraints only.
-      full_rank: static; A has full row rank (Cholesky instead of SVD).
+      full_rank: static; A has full row rank (two unrolled LDLᵀ solves, no SVD, no LAPACK).
       rtol: static cut-off of the pseudo-inverse (``jnp.linalg.pinv``'s).
     Returns:
       ``(q̈, Qc_ideal, Qc_nonideal)``, each (n,).
@@ -76,21 +88,20 @@ def udwadia_kalaba(
         )
     if C is not None and C.shape != (n,):
         raise ValueError(f"udwadia_kalaba: C must have shape ({n},), got {C.shape}")
+    if full_rank:
+        qdd, Qi, Qn = udwadia_kalaba_entries(
+            linalg.entries(M), linalg.entries(Q), linalg.entries(A), linalg.entries(b),
+            None if C is None else linalg.entries(C))
+        dtype = jnp.result_type(M, Q, A, b)
+        return tuple(linalg.assemble(v, dtype=dtype) for v in (qdd, Qi, Qn))
     L = jnp.linalg.cholesky(M)
     z = solve_triangular(L, Q, lower=True)  # L⁻¹ Q, so a = L^{-T} z
     G = solve_triangular(L, A.T, lower=True).T  # A L^{-T}, (m, n)
     r = b - G @ z  # b − A a
+    Gp = jnp.linalg.pinv(G, rtol=rtol)
 
-    if full_rank:
-        Kc = jnp.linalg.cholesky(G @ G.T)
-
-        def gplus(v):  # G⁺ v = Gᵀ (G Gᵀ)⁻¹ v
-            return G.T @ cho_solve((Kc, True), v)
-    else:
-        Gp = jnp.linalg.pinv(G, rtol=rtol)
-
-        def gplus(v):
-            return Gp @ v
+    def gplus(v):
+        return Gp @ v
 
     y_ideal = gplus(r)  # L⁻¹ Qc_ideal
     Qc_ideal = L @ y_ideal
@@ -104,6 +115,36 @@ def udwadia_kalaba(
         y = y + y_non
     qdd = solve_triangular(L.T, y, lower=False)  # L^{-T}(L⁻¹Q + L⁻¹Qc)
     return qdd, Qc_ideal, Qc_nonideal
+
+
+def udwadia_kalaba_entries(M, Q, A, b, C=None) -> tuple[tuple, tuple, tuple]:
+    """Full-row-rank Udwadia–Kalaba on entries (rows of scalars, see :mod:`jaxrobot.linalg`).
+
+    M: n rows of n entries (SPD; only the lower triangle is read), Q: n, A: m
+    rows of n, b: m, C: n or None. Structural (Python) zeros in M and A are
+    skipped. Returns ``(q̈, Qc_ideal, Qc_nonideal)`` as n-tuples of entries.
+    """
+    n, m = len(M), len(A)
+    At = tuple(tuple(A[i][j] for i in range(m)) for j in range(n))  # (n, m) rows
+    fM = linalg.ldl_entries(M)
+    X_cols = tuple(linalg.ldl_solve_entries(fM, [A[i][j] for j in range(n)]) for i in range(m))  # M⁻¹ a_iᵀ
+    S = tuple(tuple(linalg.dot(A[i], X_cols[j]) for j in range(m)) for i in range(m))
+    fS = linalg.ldl_entries(S)
+    a = linalg.ldl_solve_entries(fM, Q)
+    lam = linalg.ldl_solve_entries(fS, [linalg.sub(b[i], linalg.dot(A[i], a)) for i in range(m)])
+    Qi = linalg.matvec_entries(At, lam)
+    if C is None:
+        coef = lam
+        Qn = (0.0,) * n
+        acc = a
+    else:
+        c = linalg.ldl_solve_entries(fM, C)
+        mu = linalg.ldl_solve_entries(fS, linalg.matvec_entries(A, c))
+        coef = tuple(linalg.sub(l, u) for l, u in zip(lam, mu))
+        Qn = tuple(linalg.sub(C[j], v) for j, v in enumerate(linalg.matvec_entries(At, mu)))
+        acc = tuple(linalg.add(x, y) for x, y in zip(a, c))
+    qdd = tuple(linalg.add(acc[j], linalg.dot([X_cols[i][j] for i in range(m)], coef)) for j in range(n))
+    return qdd, Qi, Qn
 
 
 def holonomic_constraint_matrices(phi: Callable[[Array], Array], q: Array, qd: Array) -> tuple[Array, Array]:
@@ -167,7 +208,7 @@ def project_position_velocity(
 
     def solve_free(Af, rhs):
         if Af.shape[0] == Af.shape[1]:
-            return jnp.linalg.solve(Af, rhs)
+            return linalg.solve(Af, rhs)  # unrolled LU: no LAPACK call in the hot path
         return jnp.linalg.pinv(Af) @ rhs
 
     for _ in range(iters):

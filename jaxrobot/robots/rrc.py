@@ -54,11 +54,11 @@ from typing import Any, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.linalg import block_diag
 
 from jaxrobot import results
 from jaxrobot import scenarios as sc
-from jaxrobot.constraints import baumgarte_rhs, project_position_velocity, udwadia_kalaba
+from jaxrobot import linalg
+from jaxrobot.constraints import baumgarte_rhs, project_position_velocity, udwadia_kalaba_entries
 from jaxrobot.control import nn_tsmc as nn_tsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
@@ -207,11 +207,11 @@ def forward_kinematics(params: Params, theta1: Array, iters: int = 6, p0: Array 
     p = jnp.zeros((3,), jnp.result_type(theta1)) if p0 is None else jnp.asarray(p0)
 
     def newton(_, p):
-        return p - jnp.linalg.solve(_fk_jacobian(prm, th, p), _fk_residual(prm, th, p))
+        return p - linalg.solve(_fk_jacobian(prm, th, p), _fk_residual(prm, th, p))
 
     p = jax.lax.stop_gradient(jax.lax.fori_loop(0, iters, newton, p))
     J = jax.lax.stop_gradient(_fk_jacobian(prm, th, p))
-    return p - jnp.linalg.solve(J, _fk_residual(params, theta1, p))
+    return p - linalg.solve(J, _fk_residual(params, theta1, p))
 
 
 def constraint_residual(params: Params, q: Array) -> Array:
@@ -220,38 +220,86 @@ def constraint_residual(params: Params, q: Array) -> Array:
     return (plane_coordinates(p) - _arm_end(params, theta1, theta2)).reshape(6)
 
 
-def constraint_matrices(params: Params, q: Array, qd: Array) -> tuple[Array, Array]:
-    """``A = ∂φ/∂q`` (6, 9) and ``b = −Ȧ q̇`` (6,) in closed form (``A q̈ = b``)."""
+def _constraint_entries(params: Params, q: Array, qd: Array | None):
+    """``A`` as 6 rows of 9 entries (structural zeros off the limb blocks, the constant
+    ∂ρ/∂p as Python numbers) and ``b = −Ȧ q̇`` as 6 entries (None if qd is None)."""
     theta1, theta2, _ = _split(q)
-    w1, w2, _ = _split(qd)
-    t12, w12 = theta1 + theta2, w1 + w2
+    t12 = theta1 + theta2
     L1, L2 = params.L1, params.L2
     c1, s1, c12, s12 = jnp.cos(theta1), jnp.sin(theta1), jnp.cos(t12), jnp.sin(t12)
-    # −∂e/∂(θ1, θ2) per limb, (3, 2 rows, 2 cols)
-    col1 = jnp.stack([L1 * s1 + L2 * s12, -(L1 * c1 + L2 * c12)], axis=1)
-    col2 = jnp.stack([L2 * s12, -L2 * c12], axis=1)
-    blocks = jnp.stack([col1, col2], axis=2)
-    A = jnp.concatenate([block_diag(blocks[0], blocks[1], blocks[2]), _c(_P6, q)], axis=1)
+    # −∂e/∂(θ1, θ2) of limb i, rows r = 0, 1
+    col1 = ((L1 * s1 + L2 * s12), -(L1 * c1 + L2 * c12))
+    col2 = ((L2 * s12), (-L2 * c12))
+    rows = []
+    for i in range(3):
+        for r in range(2):
+            row = [0.0] * 9
+            row[2 * i], row[2 * i + 1] = col1[r][i], col2[r][i]
+            row[6:9] = _P6[2 * i + r]
+            rows.append(tuple(row))
+    if qd is None:
+        return tuple(rows), None
+    w1, w2, _ = _split(qd)
+    w12 = w1 + w2
     # centripetal acceleration of the arm end: ë|_{θ̈=0} = −(L1 ω1² (c1, s1) + L2 ω12² (c12, s12))
-    b = -jnp.stack([L1 * c1 * w1**2 + L2 * c12 * w12**2, L1 * s1 * w1**2 + L2 * s12 * w12**2], axis=1)
-    return A, b.reshape(6)
+    bx = -(L1 * c1 * w1**2 + L2 * c12 * w12**2)
+    by = -(L1 * s1 * w1**2 + L2 * s12 * w12**2)
+    b = tuple(v[i] for i in range(3) for v in (bx, by))
+    return tuple(rows), b
+
+
+def constraint_matrices(params: Params, q: Array, qd: Array) -> tuple[Array, Array]:
+    """``A = ∂φ/∂q`` (6, 9) and ``b = −Ȧ q̇`` (6,) in closed form (``A q̈ = b``)."""
+    A, b = _constraint_entries(params, q, qd)
+    dtype = jnp.result_type(q, params.L1)
+    return linalg.assemble_matrix(A, dtype), linalg.assemble(b, dtype=dtype)
+
+
+def _passive_factor(params: Params, q: Array):
+    """A (rows of entries) and the pivoted LU of its passive columns ``A_p`` (6, 6)."""
+    A, _ = _constraint_entries(params, q, None)
+    A_p = tuple(tuple(row[j] for j in PASSIVE) for row in A)
+    return A, linalg.lu_entries(A_p)
+
+
+def _scatter(act: tuple, pas: tuple) -> tuple:
+    """9 entries with the actuated / passive coordinates in their places."""
+    out = [None] * 9
+    for j, v in zip(ACTUATED, act):
+        out[j] = v
+    for j, v in zip(PASSIVE, pas):
+        out[j] = v
+    return tuple(out)
+
+
+def _rate_map_entries(A, factor) -> tuple:
+    """Columns of T (3 × 9 entries): ``T e_k`` has 1 at actuated k and ``−A_p⁻¹ A e_act_k`` on the passive."""
+    cols = []
+    for k, j in enumerate(ACTUATED):
+        x = linalg.lu_solve_entries(factor, [linalg.mul(-1.0, row[j]) for row in A])
+        cols.append(_scatter(tuple(1.0 if i == k else 0.0 for i in range(3)), x))
+    return tuple(cols)
+
+
+def _columns_matrix(cols, dtype) -> Array:
+    n, k = len(cols[0]), len(cols)
+    return linalg.assemble([cols[c][r] for r in range(n) for c in range(k)], (n, k), dtype)
 
 
 def _passive_solve(params: Params, q: Array, qd: Array):
     """T (9, 3) and Ṫ θ̇1 (9,) from A T = 0 and A Ṫ θ̇1 = b."""
-    A, b = constraint_matrices(params, q, qd)
-    act, pas = jnp.asarray(ACTUATED), jnp.asarray(PASSIVE)
-    A_p = A[:, pas]
-    X = jnp.linalg.solve(A_p, jnp.concatenate([-A[:, act], b[:, None]], axis=1))
-    dtype = jnp.result_type(q)
-    T = jnp.zeros((9, 3), dtype).at[act].set(jnp.eye(3, dtype=dtype)).at[pas].set(X[:, :3])
-    Tdot_qd = jnp.zeros((9,), dtype).at[pas].set(X[:, 3])
+    A, factor = _passive_factor(params, q)
+    _, b = _constraint_entries(params, q, qd)
+    dtype = jnp.result_type(q, params.L1)
+    T = _columns_matrix(_rate_map_entries(A, factor), dtype)
+    Tdot_qd = linalg.assemble(_scatter((0.0, 0.0, 0.0), linalg.lu_solve_entries(factor, b)), dtype=dtype)
     return T, Tdot_qd
 
 
 def passive_rate_map(params: Params, q: Array) -> Array:
     """T (9, 3) with ``q̇ = T θ̇1`` on the constraint manifold."""
-    return _passive_solve(params, q, jnp.zeros_like(q))[0]
+    A, factor = _passive_factor(params, q)
+    return _columns_matrix(_rate_map_entries(A, factor), jnp.result_type(q, params.L1))
 
 
 # ---------------------------------------------------------------------------
@@ -267,17 +315,35 @@ def _arm_terms(params: Params, theta2: Array):
     return m11, m12, m22, params.m2 * params.L1 * lc2 * s2
 
 
+def _mass_entries(params: Params, theta2: Array) -> tuple:
+    """M (9 rows of 9 entries): three 2×2 arm blocks and mp I; structural zeros elsewhere."""
+    m11, m12, m22, _ = _arm_terms(params, theta2)
+    rows = [[0.0] * 9 for _ in range(9)]
+    for i in range(3):
+        a, b = 2 * i, 2 * i + 1
+        rows[a][a], rows[a][b], rows[b][a], rows[b][b] = m11[i], m12[i], m12[i], m22[i]
+    for j in PLATFORM:
+        rows[j][j] = params.mp
+    return tuple(tuple(r) for r in rows)
+
+
 def unconstrained_dynamics(params: Params, q: Array, qd: Array, tau: Array) -> tuple[Array, Array]:
     """Mass matrix M (9, 9) and given force Q (9,) of the free arms and the free platform.
 
     ``Q`` = actuator torques τ (3,) on θ_i1 + Coriolis/centrifugal + gravity.
     """
+    M, Q = _unconstrained_entries(params, q, qd, tau)
+    dtype = jnp.result_type(q, params.L1)
+    return linalg.assemble_matrix(M, dtype), Q
+
+
+def _unconstrained_entries(params: Params, q: Array, qd: Array, tau: Array):
+    """M as entries (:func:`_mass_entries`) and Q (9,) as an array."""
     theta1, theta2, _ = _split(q)
     w1, w2, _ = _split(qd)
-    m11, m12, m22, h = _arm_terms(params, theta2)
-    blocks = jnp.stack([jnp.stack([m11, m12], 1), jnp.stack([m12, m22], 1)], 1)  # (3, 2, 2)
+    _, _, _, h = _arm_terms(params, theta2)
     dtype = jnp.result_type(q)
-    M = block_diag(blocks[0], blocks[1], blocks[2], params.mp * jnp.eye(3, dtype=dtype))
+    M = _mass_entries(params, theta2)
     t12 = theta1 + theta2
     gam = -params.g * jnp.stack([_c(_AZ, q), _c(_BZ, q)], axis=1)  # (3, 2) in-plane gravity
     lc1, lc2 = 0.5 * params.L1, 0.5 * params.L2
@@ -326,12 +392,18 @@ def energy(params: Params, q: Array, qd: Array) -> Array:
 
 
 def _uk(params, q, qd, tau, friction, stabilize):
-    M, Q = unconstrained_dynamics(params, q, qd, tau)
-    A, b = constraint_matrices(params, q, qd)
+    """U-K on entries: the block-diagonal M and the constant columns of A cost only their nonzeros."""
+    M, Q = _unconstrained_entries(params, q, qd, tau)
+    A, b = _constraint_entries(params, q, qd)
     if stabilize:
-        b = baumgarte_rhs(A, b, constraint_residual(params, q), A @ qd, params.alpha, params.beta)
-    C = friction_force(params, q, qd) if friction else None
-    return udwadia_kalaba(M, Q, A, b, C, full_rank=True)
+        # b − 2α φ̇ − β² φ (constraints.baumgarte_rhs), with φ̇ = A q̇
+        qd_e, phi = linalg.entries(qd), linalg.entries(constraint_residual(params, q))
+        b = tuple(b[i] - 2.0 * params.alpha * linalg.dot(A[i], qd_e) - params.beta * params.beta * phi[i]
+                  for i in range(6))
+    C = linalg.entries(friction_force(params, q, qd)) if friction else None
+    qdd, Qi, Qn = udwadia_kalaba_entries(M, linalg.entries(Q), A, b, C)
+    dtype = jnp.result_type(q, params.L1)
+    return tuple(linalg.assemble(v, dtype=dtype) for v in (qdd, Qi, Qn))
 
 
 def uk_dynamics(params: Params, q: Array, qd: Array, tau: Array, friction: bool = True):
@@ -349,12 +421,22 @@ def reduced_model(params: Params, theta1: Array, theta1d: Array) -> ControlModel
     p = forward_kinematics(params, theta1)
     _, theta2 = _elbow_angles(params, p)
     q = _assemble(theta1, theta2, p)
-    T, _ = _passive_solve(params, q, jnp.zeros_like(q))
-    qd = T @ theta1d
-    _, Tdot_qd = _passive_solve(params, q, qd)
-    M, Qp = unconstrained_dynamics(params, q, qd, jnp.zeros_like(theta1))
-    C = friction_force(params, q, qd)
-    return ControlModel(M=T.T @ M @ T, h=T.T @ (M @ Tdot_qd - Qp - C), B=jnp.eye(3, dtype=jnp.result_type(q)))
+    A, factor = _passive_factor(params, q)  # one LU of A_p for T and Ṫ θ̇1
+    T = _rate_map_entries(A, factor)  # 3 columns of 9 entries
+    w = linalg.entries(theta1d)
+    qd_e = tuple(linalg.dot([T[k][j] for k in range(3)], w) for j in range(9))
+    dtype = jnp.result_type(q, params.L1)
+    qd = linalg.assemble(qd_e, dtype=dtype)
+    _, b = _constraint_entries(params, q, qd)
+    Tdot_qd = _scatter((0.0, 0.0, 0.0), linalg.lu_solve_entries(factor, b))
+    M, Qp = _unconstrained_entries(params, q, qd, jnp.zeros_like(theta1))
+    rhs = linalg.matvec_entries(M, Tdot_qd)
+    rhs = [linalg.sub(linalg.sub(r, qp), c) for r, qp, c in zip(rhs, linalg.entries(Qp), linalg.entries(friction_force(params, q, qd)))]
+    MT = tuple(linalg.matvec_entries(M, T[k]) for k in range(3))
+    Mr = [[linalg.dot(T[i], MT[j]) for j in range(3)] for i in range(3)]
+    hr = [linalg.dot(T[i], rhs) for i in range(3)]
+    return ControlModel(M=linalg.assemble_matrix(Mr, dtype), h=linalg.assemble(hr, dtype=dtype),
+                        B=jnp.eye(3, dtype=dtype))
 
 
 def nonideal_force_actuated(params: Params, q: Array, qd: Array) -> Array:

@@ -1,0 +1,337 @@
+"""Small dense linear algebra unrolled at trace time (n ≲ 12): no LAPACK calls.
+
+Why. On CPU, ``jnp.linalg.solve``/``cholesky``/``pinv`` lower to LAPACK
+custom calls. Under ``vmap`` they become batched custom calls that XLA cannot
+fuse with the elementwise code around them, that cost a fixed overhead per
+call inside every scan step, and that (jaxlib 0.10.2) fan out over XLA's
+intra-op thread pool and can deadlock it when two run at once. Here every
+matrix entry is a traced scalar, so under ``vmap`` a solve is a few dozen
+elementwise operations on contiguous (batch,) arrays, fused with its
+neighbours, differentiable by ordinary autodiff (forward and reverse), and
+free of any custom call.
+
+Representation. Functions take and return jnp arrays, ``A`` (n, n) and ``b``
+(n,) or (n, k). The ``*_entries`` variants work on nested tuples of entries
+(``rows[i][j]``), where an entry is a traced scalar or a Python number:
+Python zeros and ones are *structural* — a product with a structural zero is
+dropped at trace time and never reaches XLA — so a block-diagonal or sparse
+constant matrix (the 3-RRC's mass matrix, constraint matrices with constant
+columns) costs only its nonzeros, and the fill-in of a factorisation is
+tracked exactly.
+
+Algorithms::
+
+    SPD:      A = L D Lᵀ (unit lower L, no pivoting: SPD needs none),
+              x = L⁻ᵀ D⁻¹ L⁻¹ b               n³/6 multiply-adds, n reciprocals
+    general:  Gaussian elimination with partial pivoting (row exchanges by
+              selects), replayed on b, then back substitution
+                                              n³/3 multiply-adds, n reciprocals
+
+Each pivot is inverted once and multiplied in (the reciprocals are also where
+XLA:CPU materialises intermediate values, which keeps fused code linear in the
+graph depth). No condition check inside: the callers' ``check_*`` functions
+reject singular configurations before ``jit``.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import jax.numpy as jnp
+
+Array = Any
+Entry = Any  # traced scalar or Python number
+Rows = Sequence[Sequence[Entry]]
+
+
+# --------------------------------------------------------------------------
+# Arithmetic on entries that drops structural zeros and ones.
+
+
+def _is_static(x) -> bool:
+    return isinstance(x, (int, float))
+
+
+def _is_zero(x) -> bool:
+    return _is_static(x) and x == 0
+
+
+def mul(a: Entry, b: Entry) -> Entry:
+    if _is_zero(a) or _is_zero(b):
+        return 0.0
+    if _is_static(a) and a == 1:
+        return b
+    if _is_static(b) and b == 1:
+        return a
+    return a * b
+
+
+def add(a: Entry, b: Entry) -> Entry:
+    if _is_zero(a):
+        return b
+    if _is_zero(b):
+        return a
+    return a + b
+
+
+def sub(a: Entry, b: Entry) -> Entry:
+    if _is_zero(b):
+        return a
+    if _is_zero(a):
+        return -b
+    return a - b
+
+
+def dot(xs: Sequence[Entry], ys: Sequence[Entry]) -> Entry:
+    """``Σ_k x_k y_k`` with structural zeros skipped (0.0 if every term is zero)."""
+    out = 0.0
+    for x, y in zip(xs, ys):
+        out = add(out, mul(x, y))
+    return out
+
+
+def recip(a: Entry) -> Entry:
+    return 1.0 / a
+
+
+# --------------------------------------------------------------------------
+# Conversion between arrays and entries.
+
+
+def entries(A: Array) -> tuple:
+    """(n,) -> tuple of n scalars; (n, m) -> tuple of n rows of m scalars."""
+    A = jnp.asarray(A)
+    if A.ndim == 1:
+        return tuple(A[i] for i in range(A.shape[0]))
+    if A.ndim == 2:
+        return tuple(tuple(A[i, j] for j in range(A.shape[1])) for i in range(A.shape[0]))
+    raise ValueError(f"entries: expected a vector or a matrix, got shape {A.shape}")
+
+
+def assemble(values: Sequence[Entry], shape: tuple | None = None, dtype=None) -> Array:
+    """``jnp.stack(values).reshape(shape)`` built from selects on an iota.
+
+    XLA:CPU stops sharing common subexpressions between the operands of a
+    concatenate inside a large fusion (cost exponential in the graph depth);
+    a select chain keeps it linear. Python numbers are broadcast to the dtype
+    of the traced entries (or ``dtype``).
+    """
+    n = len(values)
+    traced = [v for v in values if not _is_static(v)]
+    if dtype is None:
+        dtype = jnp.result_type(*traced) if traced else jnp.result_type(float)
+    vals = [jnp.asarray(v, dtype) for v in values]
+    j = jnp.arange(n)
+    out = vals[-1]
+    for i in range(n - 2, -1, -1):
+        out = jnp.where(j == i, vals[i], out)
+    out = jnp.broadcast_to(out, (n,))
+    return out if shape is None else out.reshape(shape)
+
+
+def assemble_matrix(rows: Rows, dtype=None) -> Array:
+    """Nested entries (n rows of m) -> (n, m) array."""
+    n, m = len(rows), len(rows[0])
+    return assemble([x for r in rows for x in r], (n, m), dtype)
+
+
+# --------------------------------------------------------------------------
+# SPD: LDLᵀ.
+
+
+def ldl_entries(A: Rows) -> tuple[tuple, tuple]:
+    """``A = L D Lᵀ`` of an SPD matrix (only the lower triangle of A is read).
+
+    Returns ``(L, d_inv)``: L as rows of entries (unit diagonal, strictly
+    lower part; structural zeros kept), ``d_inv`` the n reciprocal pivots.
+    """
+    n = len(A)
+    L = [[0.0] * n for _ in range(n)]
+    LD = [[0.0] * n for _ in range(n)]  # LD[i][k] = L[i][k] d_k
+    d_inv = [None] * n
+    for j in range(n):
+        d = sub(A[j][j], dot(L[j][:j], LD[j][:j]))
+        d_inv[j] = recip(d)
+        L[j][j] = 1.0
+        for i in range(j + 1, n):
+            ld = sub(A[i][j], dot(L[i][:j], LD[j][:j]))  # = L[i][j] d_j
+            LD[i][j] = ld
+            L[i][j] = mul(ld, d_inv[j])
+    return tuple(tuple(r) for r in L), tuple(d_inv)
+
+
+def ldl_solve_entries(factor: tuple, b: Sequence[Entry]) -> tuple:
+    """Solve ``L D Lᵀ x = b`` for one right-hand side (entries in, entries out)."""
+    L, d_inv = factor
+    n = len(L)
+    y = [None] * n
+    for i in range(n):
+        y[i] = sub(b[i], dot(L[i][:i], y[:i]))
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        x[i] = sub(mul(y[i], d_inv[i]), dot([L[k][i] for k in range(i + 1, n)], x[i + 1:]))
+    return tuple(x)
+
+
+def solve_spd_entries(A: Rows, B: Sequence) -> tuple:
+    """``A⁻¹ b`` for each right-hand side: ``B`` is one vector (entries) or a tuple of them."""
+    factor = ldl_entries(A)
+    if len(B) and isinstance(B[0], (tuple, list)):
+        return tuple(ldl_solve_entries(factor, b) for b in B)
+    return ldl_solve_entries(factor, B)
+
+
+def cholesky_entries(A: Rows) -> tuple:
+    """Lower Cholesky factor ``A = L Lᵀ`` (rows of entries) from the LDLᵀ factor."""
+    L, d_inv = ldl_entries(A)
+    n = len(L)
+    root = [jnp.sqrt(recip(di)) for di in d_inv]
+    return tuple(tuple(mul(L[i][j], root[j]) if j <= i else 0.0 for j in range(n)) for i in range(n))
+
+
+def _vector_or_columns(b: Array):
+    b = jnp.asarray(b)
+    if b.ndim == 1:
+        return entries(b), None
+    if b.ndim == 2:
+        return tuple(entries(b[:, k]) for k in range(b.shape[1])), b.shape[1]
+    raise ValueError(f"right-hand side must be (n,) or (n, k), got shape {b.shape}")
+
+
+def _check_square(A: Array, b: Array, what: str) -> None:
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or b.shape[:1] != A.shape[:1]:
+        raise ValueError(f"{what}: A must be (n, n) and b (n,) or (n, k), got A{A.shape} b{b.shape}")
+
+
+def _columns_to_array(cols, k, dtype):
+    if k is None:
+        return assemble(cols, dtype=dtype)
+    return jnp.stack([assemble(c, dtype=dtype) for c in cols], axis=1)
+
+
+def solve_spd(A: Array, b: Array) -> Array:
+    """``A⁻¹ b`` for SPD ``A`` (n, n), ``b`` (n,) or (n, k), by unrolled LDLᵀ."""
+    A, b = jnp.asarray(A), jnp.asarray(b)
+    _check_square(A, b, "solve_spd")
+    cols, k = _vector_or_columns(b)
+    dtype = jnp.result_type(A, b)
+    return _columns_to_array(solve_spd_entries(entries(A), cols), k, dtype)
+
+
+def cholesky(A: Array) -> Array:
+    """Lower Cholesky factor (n, n) of SPD ``A``, unrolled (no LAPACK)."""
+    A = jnp.asarray(A)
+    return assemble_matrix(cholesky_entries(entries(A)), A.dtype)
+
+
+# --------------------------------------------------------------------------
+# General square: LU with partial pivoting.
+
+
+def _select_pivot(R: list, k: int):
+    """Rows that may hold the pivot of column k and a first-maximum one-hot over them."""
+    cand = [i for i in range(k, len(R)) if not _is_zero(R[i][k])]
+    if len(cand) <= 1:
+        return cand, None
+    best = jnp.abs(R[cand[0]][k])
+    beats = {}
+    for i in cand[1:]:
+        a = jnp.abs(R[i][k])
+        beats[i] = a > best
+        best = jnp.maximum(best, a)
+    # row i is the pivot iff it beat every earlier one and no later one beat it
+    chosen, later = {}, None
+    for i in reversed(cand[1:]):
+        chosen[i] = beats[i] if later is None else beats[i] & ~later
+        later = beats[i] if later is None else later | beats[i]
+    chosen[cand[0]] = ~later
+    return cand, chosen
+
+
+def _exchange(v: list, k: int, cand: list, chosen) -> None:
+    """Move the chosen candidate of ``v`` (entries or rows of entries) to position k, in place."""
+    if chosen is None:
+        if cand and cand[0] != k:
+            v[k], v[cand[0]] = v[cand[0]], v[k]
+        return
+    where = lambda c, a, b: [jnp.where(c, x, y) for x, y in zip(a, b)] if isinstance(a, list) else jnp.where(c, a, b)
+    piv = v[cand[0]]
+    for i in cand[1:]:
+        piv = where(chosen[i], v[i], piv)
+    old = v[k]
+    for i in cand:
+        if i != k:
+            v[i] = where(chosen[i], old, v[i])
+    v[k] = piv
+
+
+def lu_entries(A: Rows) -> tuple:
+    """Gaussian elimination with partial pivoting (largest |pivot| in the column).
+
+    Rows are exchanged by selects, so the factorisation is branch-free and
+    differentiable (the pivot order is piecewise constant). Returns
+    ``(U, u_inv, steps)``: U upper triangular (rows of entries), ``u_inv`` its
+    reciprocal pivots, ``steps[k] = (cand, chosen, multipliers)`` the row
+    exchange and elimination of step k, replayed on a right-hand side by
+    :func:`lu_solve_entries`.
+    """
+    n = len(A)
+    R = [list(r) for r in A]
+    steps, u_inv = [], [None] * n
+    for k in range(n):
+        cand, chosen = _select_pivot(R, k)
+        if not cand:
+            raise ValueError(f"solve: column {k} is structurally zero below the diagonal (singular matrix)")
+        _exchange(R, k, cand, chosen)
+        u_inv[k] = recip(R[k][k])
+        mult = {}
+        for i in range(k + 1, n):
+            f = mul(R[i][k], u_inv[k])
+            mult[i] = f
+            R[i] = [0.0 if j <= k else sub(R[i][j], mul(f, R[k][j])) for j in range(n)]
+        steps.append((cand, chosen, mult))
+    U = tuple(tuple(R[i][j] if j >= i else 0.0 for j in range(n)) for i in range(n))
+    return U, tuple(u_inv), steps
+
+
+def lu_solve_entries(factor: tuple, b: Sequence[Entry]) -> tuple:
+    """Solve ``A x = b`` from :func:`lu_entries` (entries in, entries out)."""
+    U, u_inv, steps = factor
+    n = len(U)
+    b = list(b)
+    for k, (cand, chosen, mult) in enumerate(steps):
+        _exchange(b, k, cand, chosen)
+        for i, f in mult.items():
+            b[i] = sub(b[i], mul(f, b[k]))
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        x[i] = mul(sub(b[i], dot(U[i][i + 1:], x[i + 1:])), u_inv[i])
+    return tuple(x)
+
+
+def solve_entries(A: Rows, B: Sequence) -> tuple:
+    """``A⁻¹ b`` (general square A) for one right-hand side or a tuple of them."""
+    factor = lu_entries(A)
+    if len(B) and isinstance(B[0], (tuple, list)):
+        return tuple(lu_solve_entries(factor, b) for b in B)
+    return lu_solve_entries(factor, B)
+
+
+def solve(A: Array, b: Array) -> Array:
+    """``A⁻¹ b`` for a general square ``A`` (n, n), ``b`` (n,) or (n, k): unrolled LU, partial pivoting."""
+    A, b = jnp.asarray(A), jnp.asarray(b)
+    _check_square(A, b, "solve")
+    cols, k = _vector_or_columns(b)
+    dtype = jnp.result_type(A, b)
+    return _columns_to_array(solve_entries(entries(A), cols), k, dtype)
+
+
+def matvec_entries(A: Rows, x: Sequence[Entry]) -> tuple:
+    """``A x`` on entries (structural zeros skipped)."""
+    return tuple(dot(r, x) for r in A)
+
+
+def matvec(A: Array, x: Array) -> Array:
+    """``A x`` (n,) unrolled into scalar multiply-adds (no dot_general: under vmap a
+    batch of tiny GEMVs is slower than elementwise code on XLA:CPU)."""
+    A, x = jnp.asarray(A), jnp.asarray(x)
+    return assemble(matvec_entries(entries(A), entries(x)), dtype=jnp.result_type(A, x))
