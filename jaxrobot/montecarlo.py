@@ -30,17 +30,18 @@ return numpy. Statistics :func:`masked_percentile`, :func:`masked_mean`,
 :func:`masked_max` are pure; :func:`summarize`, :func:`error_bands` give
 JSON-ready / numpy results. No file I/O here.
 
-The ``problem`` argument is anything with the fields of
-``tuning.problem.Problem`` that are used here: ``scenario``
-(:class:`jaxrobot.scenarios.Scenario`), ``controller``, ``scale_inertia`` and
-``nominal_amplitude``.
+What is evaluated is a :class:`Study`: the reference scenario that the samples
+perturb, the controller, how the robot's inertia scales and the nominal
+disturbance amplitude; :func:`make_study` builds one from a robot's spec. The
+per-sample figures are :func:`jaxrobot.metrics.summarize`'s, selected into
+:class:`SampleMetrics` (plus the perturbation's descriptors and an envelope).
 """
 from __future__ import annotations
 
 import functools
 import math
 import time
-from typing import Any, Iterable, Iterator, NamedTuple, Optional, Sequence
+from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -49,10 +50,43 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxrobot import metrics
 from jaxrobot import scenarios as sc
+from jaxrobot.control.base import Controller
 from jaxrobot.sim import simulate
 
 Array = Any
 AXIS = "samples"
+
+
+class Study(NamedTuple):
+    """What a Monte-Carlo run evaluates.
+
+    scenario: the reference :class:`jaxrobot.scenarios.Scenario` each sample perturbs
+      (its plant, nominal model, initial state, reference, disturbance, SimConfig).
+    controller: the :class:`jaxrobot.control.base.Controller` under test (its gains are
+      an argument of the chunk function, so one study serves several gain sets).
+    scale_inertia: ``(params, factor) -> params``, every mass and inertia × factor (the
+      true-plant mismatch).
+    nominal_amplitude: (n,) disturbance amplitudes that the sampler scales.
+    """
+
+    scenario: sc.Scenario
+    controller: Controller
+    scale_inertia: Callable[[Any, Array], Any]
+    nominal_amplitude: Array
+
+
+def make_study(robot, controller: Controller, scenario: Optional[str] = None, **overrides) -> Study:
+    """The :class:`Study` of ``controller`` on a robot's scenario.
+
+    ``robot``: a :class:`jaxrobot.robots.RobotSpec` or its registry name;
+    ``scenario``: one of the spec's scenario names (default: its reference one),
+    built with ``overrides`` (e.g. ``horizon=1.0``).
+    """
+    from jaxrobot import robots
+
+    spec = robots.get(robot) if isinstance(robot, str) else robot
+    return Study(spec.scenario(scenario, **overrides), controller, spec.scale_inertia,
+                 jnp.asarray(spec.disturbance_amplitude, dtype=float))
 
 
 class MCConfig(NamedTuple):
@@ -69,7 +103,8 @@ class MCConfig(NamedTuple):
 
 
 class SampleMetrics(NamedTuple):
-    """Per-sample results (batched: leading axis B)."""
+    """Per-sample results (batched: leading axis B): figures selected from
+    :class:`jaxrobot.metrics.Summary`, the perturbation's descriptors, an envelope."""
 
     index: Array  # () int, the sample's index in the run
     stable_error: Array  # (n,) max |e_i| over the stable stage
@@ -83,6 +118,7 @@ class SampleMetrics(NamedTuple):
     t_diverged: Array  # () first non-finite time, inf if never
     nonfinite: Array  # () bool, some metric is not finite (excluded like diverged)
     saturated: Array  # () bool, peak_force > u_limit
+    saturated_fraction: Array  # () fraction of time some input was at its limit (Summary; 0 if not recorded)
     mass_scale: Array  # () true-plant inertia factor of this sample
     initial_error: Array  # (n,) initial offset of y
     dist_amplitude: Array  # () Euclidean norm of the disturbance amplitudes
@@ -107,34 +143,35 @@ def envelope_times(t: Array, n_time: int) -> np.ndarray:
     return np.asarray(t)[: T * stride : stride]
 
 
-def trajectory_metrics(traj, cfg: MCConfig) -> dict:
-    """Reduce ONE trajectory to the scalar/small metrics of :class:`SampleMetrics`
-    (all fields but index and the perturbation's own descriptors)."""
-    t, e, u = traj.t, traj.error, traj.u
-    stable = metrics.stable_max_error(t, e, cfg.stable_start)
-    tv = jnp.mean(metrics.total_variation_rate(t, u, cfg.stable_start))
-    hf = metrics.high_frequency_fraction(t, u, cfg.hf_cutoff, cfg.stable_start)
-    peak = jnp.max(jnp.abs(u))
-    stride, T = envelope_windows(t.shape[0], cfg.n_time)
-    env = jnp.max(jnp.abs(e[: T * stride]).reshape(T, stride, e.shape[1]), axis=1)
+def select_metrics(summary: metrics.Summary, envelope: Array, cfg: MCConfig) -> dict:
+    """The :class:`SampleMetrics` fields of ONE sample's :class:`jaxrobot.metrics.Summary`
+    (all but index and the perturbation's descriptors)."""
+    peak = jnp.max(summary.peak_effort)
     out = dict(
-        stable_error=stable,
-        stable_error_max=jnp.max(stable),
-        rms_error=metrics.rms_error(e),
-        chattering=tv,
-        hf_fraction=hf,
+        stable_error=summary.stable_max_error,
+        stable_error_max=jnp.max(summary.stable_max_error),
+        rms_error=summary.rms_error,
+        chattering=jnp.mean(summary.total_variation),
+        hf_fraction=summary.hf_fraction,
         peak_force=peak,
-        rms_force=jnp.sqrt(jnp.mean(u * u)),
-        envelope=env,
+        rms_force=jnp.sqrt(jnp.mean(summary.rms_effort**2)),  # RMS over time and inputs
+        envelope=envelope,
     )
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in out.values()]))
     out.update(
-        diverged=traj.diverged,
-        t_diverged=traj.t_diverged,
+        diverged=summary.diverged,
+        t_diverged=summary.t_diverged,
         nonfinite=~finite,
         saturated=peak > cfg.u_limit,
+        saturated_fraction=summary.saturated_fraction,
     )
     return out
+
+
+def envelope(e: Array, n_time: int) -> Array:
+    """max |e_i| over each of T equal time windows of ONE trajectory: (T, n) from e (N, n)."""
+    stride, T = envelope_windows(e.shape[0], n_time)
+    return jnp.max(jnp.abs(e[: T * stride]).reshape(T, stride, e.shape[1]), axis=1)
 
 
 class Samples(NamedTuple):
@@ -181,20 +218,21 @@ def draw_samples(key: Array, n_samples: int, nominal_amplitude: Array, sampler: 
     return jax.tree_util.tree_map(np.asarray, out)
 
 
-def sample_inputs(problem, cfg: MCConfig, sample: Samples):
+def sample_inputs(study: Study, cfg: MCConfig, sample: Samples):
     """``simulate()`` inputs of ONE sample: (plant_params, state0, disturbance, noise or None)."""
-    pp, state0, dist, noise = sc.perturbed_inputs(problem.scenario, problem.scale_inertia, sample.pert,
+    pp, state0, dist, noise = sc.perturbed_inputs(study.scenario, study.scale_inertia, sample.pert,
                                                   sample.noise_key)
     return pp, state0, dist, (None if _no_noise(cfg.sampler) else noise)
 
 
-def sample_metrics(problem, cfg: MCConfig, gains: Any, sample: Samples) -> SampleMetrics:
+def sample_metrics(study: Study, cfg: MCConfig, gains: Any, sample: Samples) -> SampleMetrics:
     """Simulate ONE sample and reduce it to :class:`SampleMetrics`."""
-    pp, state0, dist, noise = sample_inputs(problem, cfg, sample)
-    s = problem.scenario
-    traj = simulate(s.plant, problem.controller, gains, pp, s.model_params, state0, s.reference, dist,
+    pp, state0, dist, noise = sample_inputs(study, cfg, sample)
+    s = study.scenario
+    traj = simulate(s.plant, study.controller, gains, pp, s.model_params, state0, s.reference, dist,
                     s.config, noise=noise)
-    m = trajectory_metrics(traj, cfg)
+    summary = metrics.summarize(traj, cfg.stable_start, hf_cutoff=cfg.hf_cutoff)
+    m = select_metrics(summary, envelope(traj.error, cfg.n_time), cfg)
     pert = sample.pert
     return SampleMetrics(
         index=jnp.asarray(sample.index), mass_scale=pert.mass_scale, initial_error=pert.initial_error,
@@ -225,7 +263,7 @@ def plan_chunks(n_samples: int, chunk_size: int, n_devices: int = 1) -> tuple[in
     return chunk, -(-n_samples // chunk)
 
 
-def make_chunk_fn(problem, cfg: MCConfig, mesh: Optional[Mesh] = None):
+def make_chunk_fn(study: Study, cfg: MCConfig, mesh: Optional[Mesh] = None):
     """Jitted ``f(gains, samples) -> SampleMetrics`` over a chunk of :class:`Samples` (B,).
 
     With a mesh, the samples are split over the mesh's ``"samples"`` axis by
@@ -233,7 +271,7 @@ def make_chunk_fn(problem, cfg: MCConfig, mesh: Optional[Mesh] = None):
     replicated, and the outputs come back sharded the same way. No collective
     is needed: samples are independent.
     """
-    batched = jax.vmap(lambda g, s: sample_metrics(problem, cfg, g, s), in_axes=(None, 0))
+    batched = jax.vmap(lambda g, s: sample_metrics(study, cfg, g, s), in_axes=(None, 0))
     if mesh is None:
         return jax.jit(batched)
     # check_vma=False: the simulator's scan carries start replicated (from the
@@ -286,13 +324,13 @@ class Compiled(NamedTuple):
     mesh: Optional[Mesh]
 
 
-def compile_chunk_fn(problem, cfg: MCConfig, gains: Any, samples: Samples, chunk: int,
+def compile_chunk_fn(study: Study, cfg: MCConfig, gains: Any, samples: Samples, chunk: int,
                      mesh: Optional[Mesh] = None) -> Compiled:
     """Ahead-of-time compile the chunk function for ``chunk`` samples (timed apart from running)."""
     n_dev = 1 if mesh is None else mesh.size
     if chunk % n_dev:
         raise ValueError(f"chunk size {chunk} is not a multiple of the {n_dev} devices")
-    f = make_chunk_fn(problem, cfg, mesh)
+    f = make_chunk_fn(study, cfg, mesh)
     t0 = time.perf_counter()
     compiled = f.lower(shard(gains, mesh, PartitionSpec()), shard(chunk_samples(samples, 0, chunk), mesh)).compile()
     return Compiled(compiled, time.perf_counter() - t0, chunk, mesh)
@@ -306,7 +344,7 @@ class ChunkResult(NamedTuple):
     seconds: float  # wall time of the chunk incl. transfers (block_until_ready), compile excluded
 
 
-def iter_chunks(problem, cfg: MCConfig, gains: Any, samples: Samples, chunk_size: int,
+def iter_chunks(study: Study, cfg: MCConfig, gains: Any, samples: Samples, chunk_size: int,
                 mesh: Optional[Mesh] = None, skip: Iterable[int] = (),
                 compiled: Optional[Compiled] = None) -> Iterator[ChunkResult]:
     """Evaluate every sample of ``samples`` chunk by chunk, yielding each :class:`ChunkResult`
@@ -322,7 +360,7 @@ def iter_chunks(problem, cfg: MCConfig, gains: Any, samples: Samples, chunk_size
         n_chunks = -(-n_samples // chunk)
     else:
         chunk, n_chunks = plan_chunks(n_samples, chunk_size, 1 if mesh is None else mesh.size)
-        compiled = compile_chunk_fn(problem, cfg, gains, samples, chunk, mesh)
+        compiled = compile_chunk_fn(study, cfg, gains, samples, chunk, mesh)
     g = shard(gains, mesh, PartitionSpec())
     skip = set(skip)
     for c in range(n_chunks):
@@ -341,10 +379,10 @@ def concat(parts: Sequence[SampleMetrics]) -> SampleMetrics:
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *parts)
 
 
-def evaluate(problem, cfg: MCConfig, gains: Any, samples: Samples, chunk_size: int,
+def evaluate(study: Study, cfg: MCConfig, gains: Any, samples: Samples, chunk_size: int,
              mesh: Optional[Mesh] = None) -> SampleMetrics:
     """Per-sample metrics of every sample (numpy, leading axis = number of samples)."""
-    return concat([r.metrics for r in iter_chunks(problem, cfg, gains, samples, chunk_size, mesh)])
+    return concat([r.metrics for r in iter_chunks(study, cfg, gains, samples, chunk_size, mesh)])
 
 
 # --------------------------------------------------------------------------
@@ -402,7 +440,7 @@ def masked_max(x: Array, valid: Array) -> Array:
 
 PERCENTILES = (50.0, 95.0, 99.0)
 STAT_FIELDS = ("stable_error_max", "stable_error", "rms_error", "chattering", "hf_fraction",
-               "peak_force", "rms_force")
+               "peak_force", "rms_force", "saturated_fraction")
 
 
 def _json_value(a) -> Any:

@@ -174,3 +174,31 @@ def test_sampler_is_keyed_and_in_range():
     assert float(a.dist_amplitude[:, :, 0].max()) <= 2.0 + 1e-12  # 2 × nominal / K with K = 2
     with pytest.raises(ValueError, match="n_samples"):
         sample_perturbations(jax.random.PRNGKey(0), 0, jnp.ones(3))
+
+
+def test_tuning_report_statistics_over_the_non_diverged_rollouts():
+    from tuning import report
+
+    trajs = [_random_traj(seed) for seed in (4, 5, 6, 7)]
+    trajs[2] = trajs[2]._replace(diverged=jnp.asarray(True), t_diverged=jnp.asarray(0.2))
+    batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trajs)
+    got = report.summarize(batch, band=1e-3)
+    ok = [0, 1, 3]
+    t = np.asarray(trajs[0].t)
+    S = t >= t[0] + 0.5 * (t[-1] - t[0])
+    worst = np.array([np.abs(np.asarray(trajs[i].error)[S]).max() for i in ok])
+    assert (got["n"], got["diverged"]) == (4, 1)
+    np.testing.assert_allclose(got["mean_stable_error"], worst.mean(), rtol=1e-13)
+    np.testing.assert_allclose(got["p95_stable_error"], np.percentile(worst, 95), rtol=1e-13)
+    np.testing.assert_allclose(got["effort_rms"], np.mean([np.sqrt(np.mean(np.asarray(trajs[i].u) ** 2)) for i in ok]),
+                               rtol=1e-13)
+    np.testing.assert_allclose(got["peak_force"], max(np.abs(np.asarray(trajs[i].u)).max() for i in ok), rtol=0)
+    k = np.flatnonzero(S)
+    tv = [np.mean(np.abs(np.diff(np.asarray(trajs[i].u)[k], axis=0)).sum(axis=0) / (t[k[-1]] - t[k[0]])) for i in ok]
+    np.testing.assert_allclose(got["chattering_tv"], np.mean(tv), rtol=1e-12)
+    settle = []
+    for i in ok:
+        out = np.flatnonzero(np.abs(np.asarray(trajs[i].error)).max(axis=1) >= 1e-3)
+        settle.append(np.inf if out[-1] == t.size - 1 else t[out[-1] + 1])
+    assert got["convergence_time"] == (max(settle) if np.isfinite(max(settle)) else None)
+    assert got["saturated_fraction"] == 0.0 and got["convergence_band"] == 1e-3

@@ -20,43 +20,43 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 N = 10  # samples; chunk 3 -> 4 chunks (last one padded), on 4 devices chunk 4 -> 3 chunks
 DT, HORIZON = 0.01, 1.0
 
-# The problem is rebuilt identically by the 4-device subprocess (same source text).
-PROBLEM_SRC = """
+# The study is rebuilt identically by the 4-device subprocess (same source text).
+STUDY_SRC = """
 import jax.numpy as jnp, numpy as np
 from jaxrobot import montecarlo as mc, scenarios as sc
 from jaxrobot.robots import linear
 from jaxrobot.sim import SimConfig
 from pdutil import PD, PDGains
-from tuning.problem import Problem
 
-def make_problem(scale_inertia=linear.scale_inertia):
+def make_study(scale_inertia=linear.scale_inertia):
     p = linear.default_params(n=2, damping=0.5)
     ref = sc.sinusoid_reference([0.0, 0.0], [0.1, 0.2], [3.0, 3.0], [0.0, 1.0])
     scen = sc.Scenario(linear.plant, p, p, jnp.zeros(4), ref, None, SimConfig(dt=%r, horizon=%r))
-    return Problem(scen, PD, PDGains(jnp.full(2, 100.0), jnp.full(2, 20.0)), {}, scale_inertia,
-                   jnp.array([1.0, 0.5]))
+    return mc.Study(scen, PD, scale_inertia, jnp.array([1.0, 0.5]))
+
+GAINS = PDGains(jnp.full(2, 100.0), jnp.full(2, 20.0))
 
 CFG = mc.MCConfig(sampler=sc.SamplerConfig(initial_error=0.05, noise_std=((1e-3, 1e-3), (1e-2, 1e-2))),
                   u_limit=30.0, n_time=20, hf_cutoff=20.0)
 """ % (DT, HORIZON)
 _ns: dict = {}
-exec(PROBLEM_SRC, _ns)
-make_problem, CFG = _ns["make_problem"], _ns["CFG"]
+exec(STUDY_SRC, _ns)
+make_study, CFG, GAINS = _ns["make_study"], _ns["CFG"], _ns["GAINS"]
 
 
 @pytest.fixture(scope="module")
 def setup(spawned):  # the subprocesses start first and overlap with everything else
-    prob = make_problem()
-    samples = mc.draw_samples(jax.random.PRNGKey(0), N, prob.nominal_amplitude, CFG.sampler)
-    whole = mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, N)
-    single = mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, samples, N, compiled=whole)])
-    return prob, samples, whole, single
+    study = make_study()
+    samples = mc.draw_samples(jax.random.PRNGKey(0), N, study.nominal_amplitude, CFG.sampler)
+    whole = mc.compile_chunk_fn(study, CFG, GAINS, samples, N)
+    single = mc.concat([r.metrics for r in mc.iter_chunks(study, CFG, GAINS, samples, N, compiled=whole)])
+    return study, samples, whole, single
 
 
 @pytest.fixture(scope="module")
 def chunk3(setup):
-    prob, samples, _, _ = setup
-    return mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, 3)
+    study, samples, _, _ = setup
+    return mc.compile_chunk_fn(study, CFG, GAINS, samples, 3)
 
 
 def _assert_same(a: mc.SampleMetrics, b: mc.SampleMetrics, rtol=1e-12):
@@ -76,34 +76,34 @@ def test_plan_chunks_rounds_to_device_multiple():
 
 
 def test_chunked_equals_unchunked_and_padding_dropped(setup, chunk3):
-    prob, samples, _, single = setup
-    chunks = list(mc.iter_chunks(prob, CFG, prob.base_gains, samples, 3, compiled=chunk3))
+    study, samples, _, single = setup
+    chunks = list(mc.iter_chunks(study, CFG, GAINS, samples, 3, compiled=chunk3))
     assert [(r.start, r.stop) for r in chunks] == [(0, 3), (3, 6), (6, 9), (9, 10)]
     _assert_same(mc.concat([r.metrics for r in chunks]), single)
     np.testing.assert_array_equal(single.index, np.arange(N))
 
 
 def test_same_key_same_result_different_key_differs(setup):
-    prob, samples, whole, single = setup
-    again = mc.draw_samples(jax.random.PRNGKey(0), N, prob.nominal_amplitude, CFG.sampler)
-    other = mc.draw_samples(jax.random.PRNGKey(1), N, prob.nominal_amplitude, CFG.sampler)
-    run = lambda s: mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, s, N, compiled=whole)])
+    study, samples, whole, single = setup
+    again = mc.draw_samples(jax.random.PRNGKey(0), N, study.nominal_amplitude, CFG.sampler)
+    other = mc.draw_samples(jax.random.PRNGKey(1), N, study.nominal_amplitude, CFG.sampler)
+    run = lambda s: mc.concat([r.metrics for r in mc.iter_chunks(study, CFG, GAINS, s, N, compiled=whole)])
     _assert_same(run(again), single, rtol=0)
     m_other = run(other)
     assert np.all(m_other.mass_scale != single.mass_scale)
     assert np.all(m_other.stable_error_max != single.stable_error_max)
     # a sample's draws depend on (key, index) only, not on where the batch starts
-    tail = mc.draw_samples(jax.random.PRNGKey(0), 4, prob.nominal_amplitude, CFG.sampler, start=6)
+    tail = mc.draw_samples(jax.random.PRNGKey(0), 4, study.nominal_amplitude, CFG.sampler, start=6)
     jax.tree_util.tree_map(np.testing.assert_array_equal, tail, mc.take(samples, np.arange(6, 10)))
 
 
 def test_in_jit_metrics_match_numpy_on_the_full_trajectory(setup):
-    prob, samples, _, single = setup
+    study, samples, _, single = setup
     i = 7
     one = jax.tree_util.tree_map(lambda a: jnp.asarray(a[i]), samples)
-    pp, s0, dist, noise = mc.sample_inputs(prob, CFG, one)
-    s = prob.scenario
-    tr = simulate(s.plant, PD, prob.base_gains, pp, s.model_params, s0, s.reference, dist, s.config, noise=noise)
+    pp, s0, dist, noise = mc.sample_inputs(study, CFG, one)
+    s = study.scenario
+    tr = simulate(s.plant, PD, GAINS, pp, s.model_params, s0, s.reference, dist, s.config, noise=noise)
     t, e, u = np.asarray(tr.t), np.asarray(tr.error), np.asarray(tr.u)
     stable = t >= t[0] + 0.5 * (t[-1] - t[0])
     m = mc.take(single, i)
@@ -141,8 +141,8 @@ def test_unstable_sample_is_flagged_and_the_rest_stay_finite(setup):
     ms = samples.pert.mass_scale
     order = np.argsort(ms)
     bad = order[-1]
-    prob = make_problem(_unstable_above(0.5 * (ms[order[-1]] + ms[order[-2]])))
-    m = mc.evaluate(prob, CFG, prob.base_gains, samples, N)
+    study = make_study(_unstable_above(0.5 * (ms[order[-1]] + ms[order[-2]])))
+    m = mc.evaluate(study, CFG, GAINS, samples, N)
     assert np.flatnonzero(m.diverged).tolist() == [bad]
     assert np.isfinite(m.t_diverged[bad]) and 0 < m.t_diverged[bad] < HORIZON
     assert np.all(np.isinf(np.delete(m.t_diverged, bad)))
@@ -179,16 +179,16 @@ import numpy as np
 assert len(jax.devices()) == 4, jax.devices()
 exec(open({src!r}).read())
 from jaxrobot import montecarlo as mc
-prob = make_problem()
-samples = mc.draw_samples(jax.random.PRNGKey(0), {n}, prob.nominal_amplitude, CFG.sampler)
+study = make_study()
+samples = mc.draw_samples(jax.random.PRNGKey(0), {n}, study.nominal_amplitude, CFG.sampler)
 mesh = mc.make_mesh()
 assert mesh.size == 4
-comp = mc.compile_chunk_fn(prob, CFG, prob.base_gains, samples, 4, mesh)
-out = comp.fn(mc.shard(prob.base_gains, mesh, mc.PartitionSpec()), mc.shard(mc.chunk_samples(samples, 0, 4), mesh))
+comp = mc.compile_chunk_fn(study, CFG, GAINS, samples, 4, mesh)
+out = comp.fn(mc.shard(GAINS, mesh, mc.PartitionSpec()), mc.shard(mc.chunk_samples(samples, 0, 4), mesh))
 assert len(out.stable_error_max.sharding.device_set) == 4
 assert len(out.stable_error_max.addressable_shards) == 4 // nproc
 assert mc.plan_chunks({n}, 3, 4)[0] == 4  # chunk 3 -> 4 on 4 devices, last chunk padded
-m = mc.concat([r.metrics for r in mc.iter_chunks(prob, CFG, prob.base_gains, samples, 3, compiled=comp)])
+m = mc.concat([r.metrics for r in mc.iter_chunks(study, CFG, GAINS, samples, 3, compiled=comp)])
 np.savez(out_path, **m._asdict())
 print("devices", len(jax.devices()), "processes", jax.process_count())
 """
@@ -207,7 +207,7 @@ def spawned(tmp_path_factory):
     """Start the 4-device single-process run and the 2-process × 2-device distributed run at
     once, in the background, so that they overlap with the in-process tests."""
     d = tmp_path_factory.mktemp("mc_subprocess")
-    (d / "problem.py").write_text(PROBLEM_SRC)
+    (d / "problem.py").write_text(STUDY_SRC)
     script = d / "run.py"
     script.write_text(SUBPROCESS.format(root=ROOT, tests=os.path.join(ROOT, "tests"), src=str(d / "problem.py"),
                                         n=N))
@@ -302,7 +302,7 @@ def _fake_metrics(B=8):
         index=np.arange(B), stable_error=z(3), stable_error_max=z(), rms_error=z(3), chattering=z(),
         hf_fraction=z(), peak_force=np.linspace(1.0, 8.0, B), rms_force=z(),
         diverged=np.arange(B) == 2, t_diverged=np.where(np.arange(B) == 2, 0.5, np.inf),
-        nonfinite=np.arange(B) == 5, saturated=np.linspace(1.0, 8.0, B) > 6.5, mass_scale=z(),
+        nonfinite=np.arange(B) == 5, saturated=np.linspace(1.0, 8.0, B) > 6.5, saturated_fraction=z(), mass_scale=z(),
         initial_error=z(3), dist_amplitude=z(), envelope=z(4, 3))
 
 
@@ -324,13 +324,13 @@ def test_summarize_counts_and_statistics():
 
 
 def test_chunk_files_resume_and_corruption(setup, chunk3, tmp_path):
-    from experiments import monte_carlo as script
+    from experiments.monte_carlo import run as script
 
-    prob, samples, _, single = setup
+    study, samples, _, single = setup
     folder = tmp_path / "chunks"
     seen = []
     run = lambda resume: script.run_controller(
-        "pd", prob, CFG, prob.base_gains, samples, 3, None, str(folder), "hash-a", resume,
+        "pd", study, CFG, GAINS, samples, 3, None, str(folder), "hash-a", resume,
         log=lambda msg: seen.append(msg), compiled=chunk3)
     m, info = run(False)
     _assert_same(m, single)
@@ -346,7 +346,7 @@ def test_chunk_files_resume_and_corruption(setup, chunk3, tmp_path):
     with pytest.raises(ValueError, match="corrupt"):
         run(True)
     with pytest.raises(ValueError, match="different run configuration"):
-        script.run_controller("pd", prob, CFG, prob.base_gains, samples, 3, None, str(folder), "hash-b", True,
+        script.run_controller("pd", study, CFG, GAINS, samples, 3, None, str(folder), "hash-b", True,
                               log=lambda msg: None, compiled=chunk3)
     m3, info3 = run(False)  # no resume: starts afresh, overwriting the corrupt file
     assert info3["chunks_computed"] == 4

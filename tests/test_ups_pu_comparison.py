@@ -8,11 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import ups_pu_comparison as upc
+from experiments.ups_pu_comparison import run as upc
 from jaxrobot.robots import ups_pu
 
 VEC3 = ("stable_max_error", "rms_error", "chattering_tv", "peak_force")
-SCALAR = ("convergence_time", "phase_neighbourhood", "chattering_hf")
+SCALAR = ("convergence_time", "phase_neighbourhood", "chattering_hf", "saturated_fraction")
 OBSERVER_VEC3 = ("observer_stable_error",)
 OBSERVER_SCALAR = ("observer_convergence_time",)
 

@@ -1,12 +1,12 @@
 """Held-out evaluation of gains and the figures of a tuning run."""
 from __future__ import annotations
 
+import functools
 import json
 import os
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxrobot import metrics
@@ -17,28 +17,42 @@ def rollouts(problem: Problem, gains: Any, batch: Batch):
     return jax.jit(lambda g, b: rollout_batch(problem, g, b))(gains, batch)
 
 
-def summarize(trajs) -> dict:
-    """Held-out figures over a batch of trajectories (statistics over non-diverged rollouts).
+@functools.partial(jax.jit, static_argnames=("band",))
+def _summaries(trajs, band: float) -> metrics.Summary:
+    return jax.vmap(lambda tr: metrics.summarize(tr, bands=(band,)))(trajs)
+
+
+def summarize(trajs, band: float = 1e-4) -> dict:
+    """Held-out figures of a batch of trajectories (leading axis B): statistics over the
+    non-diverged rollouts of each rollout's :func:`jaxrobot.metrics.summarize`.
 
     mean/p95_stable_error: of each rollout's ``max_i max_{stable} |e_i|``;
-    chattering_tv: mean over rollouts of the coordinate-mean total variation of u per second;
-    effort_rms: mean over rollouts of the RMS of u over all inputs.
+    chattering_tv: mean over rollouts of the input-mean total variation of u per second;
+    effort_rms: mean over rollouts of the RMS of u over time and inputs;
+    peak_force: max over rollouts of ``max_{t,i} |u_i|``;
+    saturated_fraction: mean over rollouts of the fraction of time some input was at its limit;
+    convergence_time: the slowest rollout's first time after which ``|e|∞ < band`` holds
+    (None if some rollout never settles). ``n``: rollouts, ``diverged``: how many diverged.
     """
-    t = trajs.t[0]
-    stable = np.asarray(jax.vmap(lambda e: metrics.stable_max_error(t, e))(trajs.error)).max(axis=1)
-    tv = np.asarray(jax.vmap(lambda u: metrics.total_variation_rate(t, u))(trajs.u)).mean(axis=1)
-    eff = np.asarray(jnp.sqrt(jnp.mean(trajs.u**2, axis=(1, 2))))
-    ok = ~np.asarray(trajs.diverged)
+    r = jax.tree_util.tree_map(np.asarray, _summaries(trajs, band))
+    stable = r.stable_max_error.max(axis=1)
+    ok = ~r.diverged
     out = dict(n=int(ok.size), diverged=int((~ok).sum()))
     if ok.any():
+        t_conv = float(r.convergence_time[ok, 0].max())
         out.update(
             mean_stable_error=float(stable[ok].mean()),
             p95_stable_error=float(np.percentile(stable[ok], 95)),
-            chattering_tv=float(tv[ok].mean()),
-            effort_rms=float(eff[ok].mean()),
+            chattering_tv=float(r.total_variation.mean(axis=1)[ok].mean()),
+            effort_rms=float(np.sqrt((r.rms_effort**2).mean(axis=1))[ok].mean()),
+            peak_force=float(r.peak_effort[ok].max()),
+            saturated_fraction=float(r.saturated_fraction[ok].mean()),
+            convergence_time=t_conv if np.isfinite(t_conv) else None,
         )
     else:
-        out.update(mean_stable_error=None, p95_stable_error=None, chattering_tv=None, effort_rms=None)
+        out.update({k: None for k in ("mean_stable_error", "p95_stable_error", "chattering_tv", "effort_rms",
+                                      "peak_force", "saturated_fraction", "convergence_time")})
+    out["convergence_band"] = band
     return out
 
 

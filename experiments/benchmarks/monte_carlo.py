@@ -39,7 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _problem(args):
+def _study(args):
+    """(controller name, montecarlo.Study, gains) of the benchmarked run."""
+    from jaxrobot import montecarlo as mc
+    from jaxrobot import robots
     from jaxrobot.control import registry
 
     if args.robot == "linear":
@@ -48,18 +51,16 @@ def _problem(args):
         from jaxrobot import scenarios as sc
         from jaxrobot.robots import linear
         from jaxrobot.sim import SimConfig
-        from tuning.problem import Problem
 
         name = args.controller or "ctc"
         p = linear.default_params(n=3, damping=0.5)
         ref = sc.sinusoid_reference([0.0] * 3, [0.1] * 3, [3.0] * 3, [0.0, 1.0, 2.0])
         scen = sc.Scenario(linear.plant, p, p, jnp.zeros(6), ref, None, SimConfig(dt=1e-3, horizon=args.horizon))
-        return name, Problem(scen, registry.make(name), registry.default_gains(name), {}, linear.scale_inertia,
-                             jnp.array([1.0, 1.0, 1.0]))
-    from tuning.problem import named_problem
-
+        return name, mc.Study(scen, registry.make(name), linear.scale_inertia, jnp.array([1.0, 1.0, 1.0])), \
+            registry.default_gains(name)
     name = args.controller or ("nn_tsmc" if args.robot == "rrc" else "hclsmc_observer")
-    return name, named_problem(args.robot, name, sign_eps=None, scenario_kwargs=dict(horizon=args.horizon))
+    spec = robots.get(args.robot)
+    return name, mc.make_study(spec, registry.make(name), horizon=args.horizon), spec.default_gains(name)
 
 
 def worker(args) -> dict:
@@ -72,17 +73,17 @@ def worker(args) -> dict:
     from jaxrobot import montecarlo as mc
     from jaxrobot import scenarios as sc
 
-    name, prob = _problem(args)
+    name, study, gains = _study(args)
     mesh = mc.make_mesh()
     cfg = mc.MCConfig(sampler=sc.SamplerConfig(initial_error=0.01, noise_std=((1e-4,) * 3, (1e-3,) * 3)))
-    n_steps = prob.scenario.config.n_steps
+    n_steps = study.scenario.config.n_steps
     points = []
     for c in [int(v) for v in args.chunks.split(",")]:
         chunk, _ = mc.plan_chunks(10**9, c, mesh.size)
-        samples = mc.draw_samples(jax.random.PRNGKey(0), chunk * (args.repeats + 1), prob.nominal_amplitude,
+        samples = mc.draw_samples(jax.random.PRNGKey(0), chunk * (args.repeats + 1), study.nominal_amplitude,
                                   cfg.sampler)
-        comp = mc.compile_chunk_fn(prob, cfg, prob.base_gains, samples, chunk, mesh)
-        g = mc.shard(prob.base_gains, mesh, mc.PartitionSpec())
+        comp = mc.compile_chunk_fn(study, cfg, gains, samples, chunk, mesh)
+        g = mc.shard(gains, mesh, mc.PartitionSpec())
         times = []
         for r in range(args.repeats + 1):
             batch = mc.shard(mc.chunk_samples(samples, r, chunk), mesh)

@@ -1,74 +1,9 @@
-"""``python -m experiments.monte_carlo``: Monte-Carlo robustness of every controller of a robot.
-
-    python -m experiments.monte_carlo --robot ups_pu --samples 4096
-    python -m experiments.monte_carlo --robot rrc --samples 4096
-    python -m experiments.monte_carlo --robot ups_pu --tuned results/tuning/ups_pu-hclsmc_observer/tuned_gains.json
-    python -m experiments.monte_carlo ... --resume        # skip the chunks an interrupted run saved
-
-Each sample perturbs the robot's reference scenario (MODELS.md §4): disturbance
-amplitudes (× U(a0, a1) of the nominal), frequencies and phases, the true
-plant's masses and inertias (× U(1 ± mismatch), default ±20 %), the initial
-controlled coordinates (± initial error) and additive Gaussian measurement
-noise on (y, ẏ), all drawn from ``PRNGKey(--seed)``; sample i depends only on
-(key, i). Every controller sees the same samples. Metrics are computed inside
-the jitted chunk function (:mod:`jaxrobot.montecarlo`), chunks of ``--chunk``
-samples are sharded over all JAX devices.
-
-Writes ``results/monte_carlo/<robot>/``:
-  metrics.json                 per controller: mean/p50/p95/p99/max of the stable-stage
-                               error, chattering, peak force, ...; counts and fractions of
-                               diverged and saturated samples; the config and key; all
-                               timings under the top-level ``timing`` object
-  cdf_stable_error.png         empirical CDF of the stable-stage error per controller
-  error_bands.png              p5–p95 band and median of |e_i|(t) per controller
-  scatter_error_vs_mismatch.png stable-stage error vs true-inertia mismatch
-  chunks/<label>/chunk_*.npz   per-chunk per-sample results, written atomically (for --resume)
-
-Definitions. Stable-stage error: ``max_i max_{t ≥ T/2} |e_i(t)|`` (m for the
-3UPS/PU position, rad for its angles and for the 3-RRC joints: mixed units,
-as in seed 000's table). Chattering: total variation of u per second over the
-stable stage, averaged over the inputs. Peak force: ``max_{t,i} |u_i|``.
-Saturated: the peak force exceeded ``--u-limit`` (the actuator limit; the
-simulation does not clip). Diverged: the simulator's flag (non-finite or
-``|state| > 1e6``); diverged samples (and any with a non-finite metric) are
-counted and excluded from the statistics.
-
-Several devices. The sample axis is sharded over ``jax.devices()``: e.g.
-``XLA_FLAGS=--xla_force_host_platform_device_count=4`` for 4 CPU devices, or a
-GPU/TPU host as is; the chunk size is rounded up to a multiple of the device
-count. Several processes (one per host, or several on one host)::
-
-    python -m experiments.monte_carlo --robot ups_pu --num-processes 2 --process-id 0 \\
-        --coordinator localhost:12355 &
-    python -m experiments.monte_carlo --robot ups_pu --num-processes 2 --process-id 1 \\
-        --coordinator localhost:12355
-
-calls ``jax.distributed.initialize`` (CPU collectives: gloo) and shards over the
-devices of all processes; every process gets the full results
-(``process_allgather``), process 0 writes them. ``--resume`` in a multi-process
-run needs the results folder on a filesystem that all processes see (each
-process decides from it which chunks to skip).
-
-Defaults and cost. The horizons are the scenarios' own (4 s and 5 s at 1 kHz),
-so the stable stage is the seeds' (t ≥ 2 s, t ≥ 2.5 s); chunk 256 (≈ 250 MB
-of scan temporaries for the 3UPS/PU in float64; throughput depended little on
-the chunk size in 16…256); one CPU device per core (``--host-devices auto``:
-one CPU device runs its vmapped scan on about one core). Measured on the
-shared 2-core development machine, float64 (other jobs running, load 3–10):
-
-  --robot ups_pu --samples 4096   6 controllers × 4096 × 4000 steps:   535 s wall
-                                  (2 host devices; compile 4–11 s and 39–81 samples/s
-                                  per controller); 1788 s with 1 device at load ≈ 10
-  --robot rrc --samples 4096      3 controllers × 4096 × 5000 steps:  1636 s wall
-                                  (2 host devices; 7–8 samples/s per controller)
-
-For a quick look use fewer samples (``--samples 512``: ≈ 1/8 of the time) or a
-shorter ``--horizon`` (the stable stage is always the second half of it).
-"""
+"""The run of ``python -m experiments.monte_carlo`` (options, chunk files, resume, the
+per-controller loop); figures in :mod:`.figures`, the markdown table in :mod:`.tables`.
+See the package docstring for what is measured and what it costs."""
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import os
@@ -78,7 +13,9 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from experiments.common import run_hash, write_json
 from jaxrobot import robots
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m experiments.monte_carlo", description=__doc__.split("\n")[0])
@@ -111,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coordinator", default=None, help="host:port of process 0 (multi-process runs)")
     p.add_argument("--num-processes", type=int, default=1)
     p.add_argument("--process-id", type=int, default=0)
+    p.add_argument("--docs", action="store_true",
+                   help=f"also write the table into {os.path.join('docs', 'results', 'monte_carlo_<robot>.md')}")
     return p
 
 
@@ -174,7 +113,7 @@ def load_chunk(folder: str, c: int, start: int, stop: int, run_hash: str):
     return mc.SampleMetrics(**arrays)
 
 
-def run_controller(label: str, problem, cfg, gains, samples, chunk_size: int, mesh, folder: str,
+def run_controller(label: str, study, cfg, gains, samples, chunk_size: int, mesh, folder: str,
                    run_hash: str, resume: bool, log: Callable[[str], None] = print,
                    write: bool = True, compiled=None):
     """Evaluate one controller over all samples, chunk by chunk, saving each chunk as it
@@ -204,11 +143,11 @@ def run_controller(label: str, problem, cfg, gains, samples, chunk_size: int, me
     todo = [c for c in range(n_chunks) if c not in parts]
     if todo:
         if compiled is None or compiled.chunk != chunk:
-            compiled = mc.compile_chunk_fn(problem, cfg, gains, samples, chunk, mesh)
+            compiled = mc.compile_chunk_fn(study, cfg, gains, samples, chunk, mesh)
         info["compile_s"] = compiled.compile_s
         log(f"[{label}] compiled chunk function ({chunk} samples) in {compiled.compile_s:.1f} s")
         done_samples, n_div = sum(b - a for c, (a, b) in enumerate(bounds) if c in parts), 0
-        for r in mc.iter_chunks(problem, cfg, gains, samples, chunk, mesh, skip=set(parts), compiled=compiled):
+        for r in mc.iter_chunks(study, cfg, gains, samples, chunk, mesh, skip=set(parts), compiled=compiled):
             if write:
                 save_chunk(folder, r, run_hash)
             parts[r.index] = r.metrics
@@ -225,96 +164,6 @@ def run_controller(label: str, problem, cfg, gains, samples, chunk_size: int, me
     return mc.concat([parts[c] for c in range(n_chunks)]), info
 
 
-def run_hash_of(description: dict) -> str:
-    return hashlib.sha256(json.dumps(description, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-# --------------------------------------------------------------------------
-# Figures.
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_cdf(results: dict, path: str, robot: str) -> None:
-    from jaxrobot import montecarlo as mc
-
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for label, m in results.items():
-        ok = np.asarray(mc.valid_mask(m))
-        x = np.sort(np.asarray(m.stable_error_max)[ok])
-        if x.size:
-            ax.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=f"{label} ({x.size} samples)")
-    ax.set_xscale("log")
-    ax.set_xlabel(f"stable-stage error max_i max_(t≥T/2) |e_i| [{' | '.join(sorted(set(robots.get(robot).coordinate_units)))}]")
-    ax.set_ylabel("fraction of non-diverged samples")
-    ax.set_title(f"{robot}: CDF of the stable-stage error")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def plot_bands(results: dict, t_env: np.ndarray, path: str, robot: str) -> None:
-    from jaxrobot import montecarlo as mc
-
-    plt = _plt()
-    units = robots.get(robot).coordinate_units
-    n = len(units)
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.3 * n), sharex=True)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for j, (label, m) in enumerate(results.items()):
-        if not np.any(mc.valid_mask(m)):
-            continue
-        b = mc.error_bands(m) + 1e-12  # (3, T, n): p5, p50, p95
-        for i, ax in enumerate(axes):
-            c = colors[j % len(colors)]
-            ax.fill_between(t_env, b[0, :, i], b[2, :, i], color=c, alpha=0.12, lw=0)
-            ax.semilogy(t_env, b[1, :, i], color=c, label=label)
-    for i, ax in enumerate(axes):
-        ax.set_ylabel(f"|e{i + 1}| [{units[i]}]")
-        ax.grid(True, which="both", alpha=0.3)
-    window = t_env[1] - t_env[0] if len(t_env) > 1 else float("nan")
-    axes[0].set_title(f"{robot}: median and p5–p95 of max |e_i| over {window:.3g} s windows")
-    axes[0].legend(fontsize=7, loc="upper right", ncol=2)
-    axes[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def plot_scatter(results: dict, path: str, robot: str) -> None:
-    from jaxrobot import montecarlo as mc
-
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for label, m in results.items():
-        ok = np.asarray(mc.valid_mask(m))
-        ax.scatter(100 * (np.asarray(m.mass_scale)[ok] - 1), np.asarray(m.stable_error_max)[ok], s=3,
-                   alpha=0.4, label=label)
-        bad = ~ok
-        if bad.any():
-            ax.scatter(100 * (np.asarray(m.mass_scale)[bad] - 1), np.full(bad.sum(), ax.get_ylim()[1]),
-                       marker="x", s=12, color="k")
-    ax.set_yscale("log")
-    ax.set_xlabel("true masses and inertias − nominal [%]")
-    ax.set_ylabel(f"stable-stage error [{' | '.join(sorted(set(robots.get(robot).coordinate_units)))}]")
-    ax.set_title(f"{robot}: stable-stage error vs inertia mismatch (× = diverged)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, markerscale=3, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 # --------------------------------------------------------------------------
 
 
@@ -326,10 +175,12 @@ def _robot_controllers(robot: str) -> list[str]:
 
 
 def _entries(args) -> list[dict]:
-    """(label, controller, gains source) of every controller to evaluate."""
-    from tuning.problem import named_problem
+    """(label, controller, gains source, study, gains) of every controller to evaluate."""
+    from jaxrobot import montecarlo as mc
+    from jaxrobot.control import registry
     from tuning.transforms import gains_from_json
 
+    spec = robots.get(args.robot)
     names = [s for s in args.controllers.split(",") if s] or _robot_controllers(args.robot)
     entries = [dict(label=name, controller=name, source="default gains", data=None) for name in names]
     for path in args.tuned:
@@ -347,10 +198,13 @@ def _entries(args) -> list[dict]:
     sign_eps = None if args.sign_eps == 0 else args.sign_eps
     sc_kwargs = {k: v for k, v in (("horizon", args.horizon), ("dt", args.dt)) if v is not None}
     for e in entries:
-        prob = named_problem(args.robot, e["controller"], sign_eps=sign_eps, scenario_kwargs=sc_kwargs)
-        gains = prob.base_gains if e["data"] is None else gains_from_json(prob.base_gains, e["data"]["gains"])
-        prob.controller.validate(gains)
-        e.update(problem=prob, gains=gains)
+        if e["controller"] not in registry.CONTROLLERS:
+            raise ValueError(f"unknown controller {e['controller']!r}; known: {sorted(registry.CONTROLLERS)}")
+        controller = registry.make(e["controller"], sign_eps=sign_eps)
+        base = spec.default_gains(e["controller"])
+        gains = base if e["data"] is None else gains_from_json(base, e["data"]["gains"])
+        controller.validate(gains)
+        e.update(study=mc.make_study(spec, controller, **sc_kwargs), gains=gains)
     return entries
 
 
@@ -403,7 +257,7 @@ def main(argv=None) -> int:
     mesh = mc.make_mesh()
     n_dev = mesh.size
     chunk, n_chunks = mc.plan_chunks(args.samples, args.chunk, n_dev)
-    scenario = entries[0]["problem"].scenario
+    scenario = entries[0]["study"].scenario
     key = jax.random.PRNGKey(args.seed)
     sign = "exact sign" if args.sign_eps == 0 else f"tanh(s/{args.sign_eps})"
     config = dict(
@@ -414,7 +268,7 @@ def main(argv=None) -> int:
         sampler=dict(amplitude_scale=sampler.amplitude_scale, omega_range=sampler.omega_range,
                      mismatch=sampler.mismatch, initial_error=initial_error, noise_std_y=noise_y,
                      noise_std_yd=noise_yd, harmonics=sampler.harmonics,
-                     nominal_amplitude=np.asarray(entries[0]["problem"].nominal_amplitude).tolist()),
+                     nominal_amplitude=np.asarray(entries[0]["study"].nominal_amplitude).tolist()),
         u_limit=u_limit, u_limit_unit=spec.actuator_unit, n_time=args.n_time,
         stable_stage="t >= T/2", precision="float32" if args.float32 else "float64",
         devices=n_dev, platform=jax.devices()[0].platform, processes=jax.process_count(),
@@ -425,7 +279,7 @@ def main(argv=None) -> int:
         f"over {n_dev} {config['platform']} device(s) in {jax.process_count()} process(es), "
         f"horizon {config['horizon']} s, dt {config['dt']} s, {sign}, {config['precision']}")
     t0 = time.perf_counter()
-    samples = mc.draw_samples(key, args.samples, entries[0]["problem"].nominal_amplitude, sampler)
+    samples = mc.draw_samples(key, args.samples, entries[0]["study"].nominal_amplitude, sampler)
     draw_s = time.perf_counter() - t0
 
     results, summaries, timing = {}, {}, dict(draw_samples_s=draw_s, per_controller={})
@@ -437,9 +291,10 @@ def main(argv=None) -> int:
         # may change them: --resume --u-limit X re-summarises without recomputing.
         for k in ("command", "processes", "u_limit", "xla_flags"):
             desc.pop(k)
+        desc["fields"] = list(mc.SampleMetrics._fields)  # chunk files of another layout do not resume
         folder = os.path.join(out, "chunks", e["label"].replace(" ", "_").replace("(", "").replace(")", ""))
-        m, info = run_controller(e["label"], e["problem"], cfg, e["gains"], samples, args.chunk, mesh, folder,
-                                 run_hash_of(desc), args.resume, log=log, write=main_process)
+        m, info = run_controller(e["label"], e["study"], cfg, e["gains"], samples, args.chunk, mesh, folder,
+                                 run_hash(desc), args.resume, log=log, write=main_process)
         m = m._replace(saturated=np.asarray(m.peak_force) > u_limit)
         results[e["label"]] = m
         s = mc.summarize(m)
@@ -454,9 +309,11 @@ def main(argv=None) -> int:
         os.makedirs(out, exist_ok=True)
         t_env = mc.envelope_times(np.arange(scenario.config.n_steps) * scenario.config.dt, args.n_time)
         figures = dict(cdf="cdf_stable_error.png", bands="error_bands.png", scatter="scatter_error_vs_mismatch.png")
-        plot_cdf(results, os.path.join(out, figures["cdf"]), args.robot)
-        plot_bands(results, t_env, os.path.join(out, figures["bands"]), args.robot)
-        plot_scatter(results, os.path.join(out, figures["scatter"]), args.robot)
+        from experiments.monte_carlo import figures as fig
+
+        fig.plot_cdf(results, os.path.join(out, figures["cdf"]), args.robot)
+        fig.plot_bands(results, t_env, os.path.join(out, figures["bands"]), args.robot)
+        fig.plot_scatter(results, os.path.join(out, figures["scatter"]), args.robot)
         timing["total_wall_s"] = time.perf_counter() - t_start
         data = dict(
             robot=args.robot, config=config,
@@ -470,13 +327,21 @@ def main(argv=None) -> int:
                 peak_force=f"max over t and inputs of |u_i| [{spec.actuator_unit}]",
                 rms_force=f"RMS of u over t and inputs [{spec.actuator_unit}]",
                 saturated=f"peak_force > u_limit = {u_limit} {spec.actuator_unit} (u is not clipped)",
+                saturated_fraction="fraction of the samples of a run at which the simulator's drive held some "
+                                   "input at its limit (0 when the simulator records none)",
                 diverged="simulator flag: state non-finite or |state| > 1e6; counted, excluded from statistics",
             ),
             controllers=summaries, figures=figures, timing=timing)
-        from tuning.report import write_json
-
         write_json(os.path.join(out, "metrics.json"), data)
-        log(f"wrote {out}/metrics.json and {', '.join(figures.values())} in {timing['total_wall_s']:.0f} s")
+        from experiments.monte_carlo import tables
+
+        table = tables.render(data)
+        with open(os.path.join(out, "table.md"), "w") as f:
+            f.write(table)
+        log(table)
+        if args.docs:
+            log(f"refreshed {tables.write_docs(data, table)}")
+        log(f"wrote {out}/metrics.json, table.md and {', '.join(figures.values())} in {timing['total_wall_s']:.0f} s")
     return 0
 
 

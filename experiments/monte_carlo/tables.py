@@ -1,0 +1,47 @@
+"""The markdown table of ``python -m experiments.monte_carlo`` (from its metrics.json data):
+one row per controller, statistics over the valid samples."""
+from __future__ import annotations
+
+import os
+
+from experiments.common import sci
+
+DOCS = os.path.join("docs", "results")
+
+
+def _stat(block: dict, key: str) -> str:
+    v = block.get(key)
+    return "—" if v is None else sci(v, 2)
+
+
+def render(data: dict) -> str:
+    """The table of one run: stable-stage error p50/p95/p99/max, chattering, peak input, counts."""
+    c = data["config"]
+    unit = c["u_limit_unit"]
+    lines = [f"### Monte-Carlo robustness, robot `{data['robot']}`: {c['samples']} samples, horizon "
+             f"{c['horizon']:g} s, {c['sign']}, {c['precision']}", "",
+             f"Command: `{c['command']}`", "",
+             "| controller | stable error p50 | p95 | p99 | max | chattering p50 "
+             f"[{unit}/s] | peak input p95 [{unit}] | saturated time p95 | diverged | peak > {c['u_limit']:g} "
+             f"{unit} |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for label, s in data["controllers"].items():
+        e = s["stable_error_max"]
+        sat = s.get("saturated_fraction", {})
+        lines.append(f"| `{label}` | {_stat(e, 'p50')} | {_stat(e, 'p95')} | {_stat(e, 'p99')} | {_stat(e, 'max')} "
+                     f"| {_stat(s['chattering'], 'p50')} | {_stat(s['peak_force'], 'p95')} | {_stat(sat, 'p95')} "
+                     f"| {s['n_diverged']}/{s['n_samples']} | {s['n_saturated']}/{s['n_samples']} |")
+    lines += ["", "Stable-stage error: max over coordinates and t ≥ T/2 of |e_i| (mixed units: "
+              + data["definitions"]["stable_error_max"].split("mixed units: ")[-1]
+              + "; statistics over the samples that neither diverged nor had a non-finite metric."]
+    return "\n".join(lines) + "\n"
+
+
+def write_docs(data: dict, table: str, folder: str = DOCS) -> str:
+    """Write ``table`` to ``docs/results/monte_carlo_<robot>.md``; returns the path."""
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, f"monte_carlo_{data['robot']}.md")
+    with open(path, "w") as f:
+        f.write(f"# Monte-Carlo robustness: {data['robot']}\n\n"
+                "Written by `python -m experiments.monte_carlo --docs` (the command below); rerun it to "
+                "refresh this file.\n\n" + table)
+    return path
