@@ -18,6 +18,8 @@ from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxrobot import linalg
+
 from jaxrobot import results
 
 Array = Any
@@ -73,5 +75,5 @@ class Plant(NamedTuple):
 
 
 def apply_input_matrix_inverse(model: ControlModel, F: Array) -> Array:
-    """``u = B⁻¹ F``: the actuator inputs that realise the generalized force F."""
-    return jnp.linalg.solve(model.B, F)
+    """``u = B⁻¹ F``: the actuator inputs that realise the generalized force F (unrolled LU, no LAPACK)."""
+    return linalg.solve(model.B, F)

@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxrobot import linalg
 from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
 
 Array = Any
@@ -49,7 +50,7 @@ def ctc(sign_eps: float | None = None) -> Controller:
         ref = obs.ref
         e, ed = obs.y - ref.y, obs.yd - ref.yd
         F = model.M @ (ref.ydd - gains.kd * ed - gains.kp * e) + model.h
-        u = jnp.linalg.solve(model.B, F)
+        u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         return u, state, {"s": ed + 0.5 * gains.kd * e, "F": F, "d_hat": jnp.zeros_like(e)}
 
     return Controller(init=init, step=step, validate=validate)

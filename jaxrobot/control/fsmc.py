@@ -42,6 +42,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrobot import linalg
 from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
 
 Array = Any
@@ -97,7 +98,7 @@ def fsmc(sign_eps: float | None = None) -> Controller:
         s_dot = state.active * (s - state.s_prev) / dt
         u_f = gains.K_f * fuzzy_output(s / gains.phi_s, s_dot / gains.phi_d)
         F = model.M @ (ref.ydd - gains.lam * ed - u_f) + model.h
-        u = jnp.linalg.solve(model.B, F)
+        u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         new_state = FSMCState(s_prev=s, active=jnp.ones_like(state.active))
         return u, new_state, {"s": s, "F": F, "d_hat": jnp.zeros_like(e)}
 

@@ -42,6 +42,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrobot import linalg
 from jaxrobot.control import observer as obs_lib
 from jaxrobot.control.base import Controller, check_positive, integration_gate
 from jaxrobot.control.reaching import double_hyperbolic
@@ -143,7 +144,7 @@ def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_subst
         s = ed + g.lam1 * e + g.lam2 * state.integral
         R = double_hyperbolic(s, g.k1, g.alpha, g.k2, g.beta, g.p)
         F = model.M @ (ref.ydd - g.lam1 * ed - g.lam2 * e - R) + model.h - d_hat
-        u = jnp.linalg.solve(model.B, F)
+        u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         new_obs = obs_lib.record(ostate, model.M, model.h, F, obs.yd, model.B) if observer else ()
         gate = integration_gate(obs, e.dtype)
         new_state = HCLSMCState(integral=state.integral + (gate * dt) * e, obs=new_obs)

@@ -124,6 +124,7 @@ from typing import Any, NamedTuple, Optional
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrobot import linalg
 from jaxrobot.control import rbf
 from jaxrobot.control.base import Controller, Observation, abs_pow, check_positive, integration_gate, safe_abs, sig_pow, sign
 from jaxrobot.plant import apply_input_matrix_inverse
@@ -243,7 +244,7 @@ def nn_tsmc(
         u = apply_input_matrix_inverse(model, F)
 
         # s̄ = M⁻¹ D s: the sliding variable as the force error drives it (ṡ = D M⁻¹ f̃ + ...).
-        s_bar = jnp.linalg.solve(model.M, (r / gam) * abs_pow(ed, r - 1.0) * s)
+        s_bar = linalg.solve_spd(model.M, (r / gam) * abs_pow(ed, r - 1.0) * s)
         W_new = state.W
         gdt = integration_gate(obs, e.dtype) * dt
         if use_network:

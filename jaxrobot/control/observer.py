@@ -40,6 +40,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrobot import linalg
 from jaxrobot.control.base import check_positive
 from jaxrobot.control.reaching import double_hyperbolic
 
@@ -116,10 +117,10 @@ def record(state: ObserverState, M: Array, h: Array, F: Array, yd: Array, B: Arr
     """Store ``f0 = M⁻¹(F − h)`` of the input just computed (``F = B u``), ``ẏ_k`` and, given
     the input matrix ``B``, ``M⁻¹B`` and ``M⁻¹h`` (for :func:`advance` with the applied input)."""
     if B is None:
-        f0 = jnp.linalg.solve(M, F - h)
+        f0 = linalg.solve_spd(M, F - h)
         return state._replace(f0=f0, yd_prev=yd, active=jnp.ones_like(state.active))
     n_u = B.shape[1]
-    X = jnp.linalg.solve(M, jnp.concatenate([B, (F - h)[:, None], h[:, None]], axis=1))
+    X = linalg.solve_spd(M, jnp.concatenate([B, (F - h)[:, None], h[:, None]], axis=1))  # one LDLᵀ, n_u + 2 columns
     return state._replace(f0=X[:, n_u], gain_u=X[:, :n_u], bias=X[:, n_u + 1], yd_prev=yd,
                           active=jnp.ones_like(state.active))
 

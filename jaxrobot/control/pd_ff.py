@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxrobot import linalg
 from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
 
 Array = Any
@@ -53,7 +54,7 @@ def pd_ff(sign_eps: float | None = None) -> Controller:
         B = model_fn(obs.y, obs.yd).B
         e, ed = obs.y - ref.y, obs.yd - ref.yd
         F = model_ref.M @ ref.ydd + model_ref.h - gains.kp * e - gains.kd * ed
-        u = jnp.linalg.solve(B, F)
+        u = linalg.solve(B, F)  # unrolled, no LAPACK call
         return u, state, {"s": ed + 2.0 * gains.kp / gains.kd * e, "F": F, "d_hat": jnp.zeros_like(e)}
 
     return Controller(init=init, step=step, validate=validate)

@@ -32,6 +32,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxrobot import linalg
 from jaxrobot.control.base import Controller, abs_pow, check_gain_length, check_vector_gains, integration_gate, sign
 
 Array = Any
@@ -66,7 +67,7 @@ def stsmc(sign_eps: float | None = None) -> Controller:
         sg = sign(s, sign_eps)
         v = -gains.k_a * abs_pow(s, 0.5) * sg + state.w
         F = model.M @ (ref.ydd - gains.lam * ed + v) + model.h
-        u = jnp.linalg.solve(model.B, F)
+        u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         new_state = STSMCState(w=state.w - (integration_gate(obs, s.dtype) * dt) * gains.k_b * sg)
         return u, new_state, {"s": s, "F": F, "d_hat": jnp.zeros_like(e)}
 

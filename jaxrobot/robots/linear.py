@@ -11,6 +11,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxrobot import linalg
 from jaxrobot.plant import ControlModel, Plant
 from jaxrobot.robots.spec import RobotSpec
 
@@ -31,7 +32,7 @@ def default_params(n: int = 3, mass: float = 1.0, damping: float = 0.0, stiffnes
 def dynamics(params: Params, state: Array, u: Array, d: Array) -> Array:
     n = params.M.shape[0]
     y, yd = state[:n], state[n:]
-    ydd = jnp.linalg.solve(params.M, u + d - params.D @ yd - params.K @ y)
+    ydd = linalg.solve_spd(params.M, u + d - params.D @ yd - params.K @ y)
     return jnp.concatenate([yd, ydd])
 
 
@@ -100,6 +101,6 @@ SPEC = RobotSpec(
     initial_error=0.0,
     noise_std=(0.0, 0.0),
     gains=_generic_gains(),
-    forward_dynamics=lambda params, y, yd, u, d=None: jnp.linalg.solve(
+    forward_dynamics=lambda params, y, yd, u, d=None: linalg.solve_spd(
         params.M, u + (0.0 if d is None else d) - params.D @ yd - params.K @ y),
 )

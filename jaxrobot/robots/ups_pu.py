@@ -637,7 +637,7 @@ def inverse_dynamics(params: Params, x: Array, xd: Array, xdd: Array, d: Array |
     F = -_assemble(_generalized_force(params, k, xd, xdd))
     if d is not None:
         F = F - _check_vec3("d", d)
-    return jnp.linalg.solve(J.T, F) + params.leg_friction * (J @ xd)
+    return linalg.solve(J.T, F) + params.leg_friction * (J @ xd)
 
 
 def energy(params: Params, x: Array, xd: Array) -> tuple[Array, Array]:
