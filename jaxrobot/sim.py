@@ -136,6 +136,8 @@ def check_config(config: SimConfig) -> None:
         raise ValueError(f"control period dt must be a positive finite float, got {config.dt!r}")
     if not (isinstance(config.substeps, (int, np.integer)) and config.substeps >= 1):
         raise ValueError(f"substeps must be an integer >= 1 so that dt divides into RK4 steps, got {config.substeps!r}")
+    if not (isinstance(config.horizon, (int, float)) and math.isfinite(config.horizon)):  # inf: OverflowError below
+        raise ValueError(f"horizon must be a finite number of seconds, got {config.horizon!r}")
     if not config.horizon >= config.dt:
         raise ValueError(f"horizon {config.horizon!r} s is shorter than one control period dt={config.dt!r} s")
     ratio = config.horizon / config.dt
