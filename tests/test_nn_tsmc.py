@@ -17,6 +17,7 @@ from jaxrobot.control.base import Observation, Reference
 from jaxrobot.plant import ControlModel, Plant
 from jaxrobot.robots import linear
 from jaxrobot.sim import SimConfig, simulate
+from helpers import central_difference, directional_derivative
 
 
 def rrc_gains():
@@ -118,17 +119,10 @@ def test_rbf_features_and_gradients_against_closed_form_and_differences():
     # ∂φ_j/∂b_j = φ_j d_j² / b_j³,  ∂φ_j/∂c_j = φ_j (x − c_j) / b_j²
     np.testing.assert_allclose(gb, a * phi * d2 / b**3, rtol=1e-11)
     np.testing.assert_allclose(gc, (a * phi / b**2)[:, None] * (xn - c), rtol=1e-11, atol=1e-14)
-    h = 1e-6
-    for j in range(n_c):
-        e = np.zeros(n_c)
-        e[j] = h
-        fd = (loss(net.b + e, net.c) - loss(net.b - e, net.c)) / (2 * h)
-        assert abs(float(fd) - float(gb[j])) < 1e-8 * max(1.0, abs(float(gb[j])))
-        for i in range(n_in):
-            E = np.zeros((n_c, n_in))
-            E[j, i] = h
-            fd = (loss(net.b, net.c + E) - loss(net.b, net.c - E)) / (2 * h)
-            assert abs(float(fd) - float(gc[j, i])) < 1e-8 * max(1.0, abs(float(gc[j, i])))
+    fd_b = central_difference(lambda b_: loss(b_, net.c), net.b, eps=1e-6)
+    fd_c = central_difference(lambda c_: loss(net.b, c_), net.c, eps=1e-6)
+    for fd, g in ((fd_b, np.asarray(gb)), (fd_c, np.asarray(gc))):
+        assert np.all(np.abs(fd - g) < 1e-8 * np.maximum(1.0, np.abs(g))), (fd, g)
 
 
 def test_grid_centres_layout():
@@ -274,8 +268,10 @@ def test_scenario_r_network_reduces_force_and_tracking_error():
     e_max = np.abs(np.asarray(tr.error))[:, late].max(axis=(1, 2))
     f_rms = np.sqrt(np.mean(f_true[1][late] ** 2))
     assert not np.any(np.asarray(tr.diverged))
-    assert f_err[1] == pytest.approx(f_rms, rel=1e-12)  # no network: the error is the whole force
-    assert f_err[0] < 0.4 * f_err[1], f_err
+    # with Γ_w = 0 the weights stay at Ŵ(0) = 0: no estimate at all, the error is the whole force
+    np.testing.assert_array_equal(np.asarray(tr.info["d_hat"])[1], 0.0)
+    assert f_rms > 0.1, f_rms  # N·m: a force worth learning
+    assert f_err[0] < 0.4 * f_rms, (f_err, f_rms)
     assert e_max[0] < 0.1 * e_max[1], e_max
     assert e_max[0] < 1e-3, e_max  # rad
 
@@ -335,9 +331,7 @@ def test_closed_loop_gradient_matches_central_differences():
     def check(name, direction):
         g0 = getattr(base, name)
         h = 1e-5 * max(1.0, float(jnp.max(jnp.abs(g0))))
-        lp = float(loss(base._replace(**{name: g0 + h * direction})))
-        lm = float(loss(base._replace(**{name: g0 - h * direction})))
-        fd = (lp - lm) / (2 * h)
+        fd = float(directional_derivative(lambda g: loss(base._replace(**{name: g})), g0, direction, eps=h))
         ad = float(jnp.sum(getattr(grad, name) * direction))
         assert abs(fd - ad) <= 1e-4 * abs(ad) + 1e-9 * l0, (name, fd, ad)
         return ad
