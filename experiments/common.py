@@ -8,6 +8,7 @@ definition of each lives below it and every script reaches it through here."""
 from __future__ import annotations
 
 import math
+import os
 
 import jax
 import numpy as np
@@ -15,7 +16,7 @@ import numpy as np
 from tuning.report import write_json
 from tuning.trainer import fingerprint as run_hash
 
-__all__ = ["json_float", "json_list", "sci", "write_json", "run_hash", "pyplot", "to_numpy"]
+__all__ = ["json_float", "json_list", "sci", "write_json", "write_table", "run_hash", "pyplot", "to_numpy"]
 
 
 def json_float(x):
@@ -34,6 +35,19 @@ def sci(x, digits=1):
     if x is None:
         return "never"
     return f"{x:.{digits}e}"
+
+
+def write_table(out_dir: str, text: str, docs_path: str | None = None, title: str = "", command: str = "") -> str:
+    """``table.md`` in ``out_dir``; with ``docs_path`` also that markdown page: ``title``, the
+    ``command`` that regenerates it, the results folder, then ``text``. Returns ``text``."""
+    with open(os.path.join(out_dir, "table.md"), "w") as f:
+        f.write(text)
+    if docs_path:
+        os.makedirs(os.path.dirname(docs_path) or ".", exist_ok=True)
+        with open(docs_path, "w") as f:
+            f.write(f"# {title}\n\nWritten by `{command}`; rerun it to refresh this file "
+                    f"(figures and metrics.json: {out_dir}/).\n\n" + text)
+    return text
 
 
 def pyplot():

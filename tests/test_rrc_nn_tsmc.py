@@ -9,7 +9,7 @@ import os
 import numpy as np
 import pytest
 
-from experiments import rrc_nn_tsmc as exp
+from experiments.rrc_nn_tsmc import run as exp
 
 HORIZON = 0.5
 VEC3 = ("stable_max_error", "rms_error", "stable_rms_error", "max_torque", "max_torque_after_reaching",

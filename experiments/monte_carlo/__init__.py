@@ -22,7 +22,11 @@ Writes ``results/monte_carlo/<robot>/`` (``--docs``: also ``docs/results/monte_c
   cdf_stable_error.png         empirical CDF of the stable-stage error per controller
   error_bands.png              p5–p95 band and median of |e_i|(t) per controller
   scatter_error_vs_mismatch.png stable-stage error vs true-inertia mismatch
+  table.md                     the summary table (also printed)
   chunks/<label>/chunk_*.npz   per-chunk per-sample results, written atomically (for --resume)
+
+Modules: ``run`` (options, chunk files, resume, the loop over controllers),
+``tables``, ``figures``; the per-sample work is :mod:`jaxrobot.montecarlo`.
 
 Definitions. Stable-stage error: ``max_i max_{t ≥ T/2} |e_i(t)|`` (m for the
 3UPS/PU position, rad for its angles and for the 3-RRC joints: mixed units,
@@ -53,15 +57,9 @@ Defaults and cost. The horizons are the scenarios' own (4 s and 5 s at 1 kHz),
 so the stable stage is the seeds' (t ≥ 2 s, t ≥ 2.5 s); chunk 256 (≈ 250 MB
 of scan temporaries for the 3UPS/PU in float64; throughput depended little on
 the chunk size in 16…256); one CPU device per core (``--host-devices auto``:
-one CPU device runs its vmapped scan on about one core). Measured on the
-shared 2-core development machine, float64 (other jobs running, load 3–10):
+one CPU device runs its vmapped scan on about one core). Measured wall times of
+the default runs: docs/results/README.md.
 
-  --robot ups_pu --samples 4096   6 controllers × 4096 × 4000 steps:   535 s wall
-                                  (2 host devices; compile 4–11 s and 39–81 samples/s
-                                  per controller); 1788 s with 1 device at load ≈ 10
-  --robot rrc --samples 4096      3 controllers × 4096 × 5000 steps:  1636 s wall
-                                  (2 host devices; 7–8 samples/s per controller)
-
-For a quick look use fewer samples (``--samples 512``: ≈ 1/8 of the time) or a
+For a quick look use fewer samples (``--samples 512``: about 1/8 of the time) or a
 shorter ``--horizon`` (the stable stage is always the second half of it).
 """

@@ -335,12 +335,7 @@ def main(argv=None) -> int:
         write_json(os.path.join(out, "metrics.json"), data)
         from experiments.monte_carlo import tables
 
-        table = tables.render(data)
-        with open(os.path.join(out, "table.md"), "w") as f:
-            f.write(table)
-        log(table)
-        if args.docs:
-            log(f"refreshed {tables.write_docs(data, table)}")
+        log(tables.write(out, data, tables.render(data), docs=args.docs))
         log(f"wrote {out}/metrics.json, table.md and {', '.join(figures.values())} in {timing['total_wall_s']:.0f} s")
     return 0
 

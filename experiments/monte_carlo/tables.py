@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from experiments.common import sci
+from experiments.common import sci, write_table
 
 DOCS = os.path.join("docs", "results")
 
@@ -36,12 +36,8 @@ def render(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_docs(data: dict, table: str, folder: str = DOCS) -> str:
-    """Write ``table`` to ``docs/results/monte_carlo_<robot>.md``; returns the path."""
-    os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, f"monte_carlo_{data['robot']}.md")
-    with open(path, "w") as f:
-        f.write(f"# Monte-Carlo robustness: {data['robot']}\n\n"
-                "Written by `python -m experiments.monte_carlo --docs` (the command below); rerun it to "
-                "refresh this file.\n\n" + table)
-    return path
+def write(out_dir: str, data: dict, text: str, docs: bool = False) -> str:
+    """``table.md`` in ``out_dir``; with ``docs`` also ``docs/results/monte_carlo_<robot>.md``
+    (with the run's command); returns the text."""
+    return write_table(out_dir, text, os.path.join(DOCS, f"monte_carlo_{data['robot']}.md") if docs else None,
+                       title=f"Monte-Carlo robustness: {data['robot']}", command=data["config"]["command"])

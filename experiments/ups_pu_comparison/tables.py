@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 
-from experiments.common import sci as _e
+from experiments.common import sci as _e, write_table
 from experiments.ups_pu_comparison.definitions import SEED_REPORTED
 
 DOCS = os.path.join("docs", "results", "ups_pu_comparison.md")
@@ -120,13 +120,5 @@ def render(clean: dict, noisy: dict | None, noise_info: dict | None, horizon: fl
 
 def write(out_dir: str, text: str, docs: bool = False) -> str:
     """``table.md`` in ``out_dir``; with ``docs`` also :data:`DOCS` (with the command); returns the text."""
-    with open(os.path.join(out_dir, "table.md"), "w") as f:
-        f.write(text)
-    if docs:
-        os.makedirs(os.path.dirname(DOCS), exist_ok=True)
-        with open(DOCS, "w") as f:
-            f.write("# Scenario U (3UPS/PU): the six controllers of seed 000\n\n"
-                    "Written by `python -m experiments.ups_pu_comparison --docs`; rerun it to refresh this file "
-                    "(figures: results/ups_pu_comparison/).\n\n" + text)
-    return text
+    return write_table(out_dir, text, DOCS if docs else None, title='Scenario U (3UPS/PU): the six controllers of seed 000', command='python -m experiments.ups_pu_comparison --docs')
 
