@@ -84,7 +84,10 @@ def gains_from_json(template: Any, data: Mapping[str, Any]) -> Any:
     for name in template._fields:
         if name not in data:
             raise ValueError(f"gains file lacks gain {name!r}")
-        value = np.asarray(data[name], dtype=float)
+        try:  # issue #16: a non-numeric or ragged entry names its gain
+            value = np.asarray(data[name], dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"gain {name!r} in the gains file is not an array of numbers: {data[name]!r:.80}") from None
         want = np.shape(getattr(template, name))
         if value.shape != want:
             raise ValueError(f"gain {name!r} in the gains file has shape {value.shape}, expected {want}")
