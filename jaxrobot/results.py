@@ -199,31 +199,44 @@ def check(code: Array, t_result: Optional[Array] = None) -> None:
 # Conditioning helper for health hooks (closed form: no LAPACK call in the loop).
 
 
-def sigma_ratio3(J: Array) -> Array:
-    """``σ_min(J) / σ_max(J)`` of a 3×3 matrix in closed form (no LAPACK call in the loop).
-
-    λ_max of ``A = JᵀJ`` from the trigonometric solution of its characteristic
-    cubic (q = tr A / 3, p = ‖A − qI‖_F / √6, λ_max = q + 2p cos(arccos(det((A − qI)/p)/2)/3));
-    the other two are the roots of ``x² − S x + P`` with ``S = tr A − λ_max`` and
-    ``P = det(J)² / λ_max``, taken in the cancellation-free form
-    ``λ_min = 2P / (S + √(S² − 4P))``, so small ratios keep their relative accuracy.
-    Not meant to be differentiated (health hooks compare it with a tolerance).
-    """
-    J = jax.lax.stop_gradient(jnp.asarray(J))
-    A = J.T @ J
-    tr = jnp.trace(A)
-    q = tr / 3.0
+def _lam_max_sym3(A: Array) -> Array:
+    """Largest eigenvalue of a symmetric 3×3 matrix, trigonometric solution of its cubic:
+    q = tr A / 3, p = ‖A − qI‖_F / √6, λ_max = q + 2p cos(arccos(det((A − qI)/p)/2) / 3)."""
+    q = jnp.trace(A) / 3.0
     B = A - q * jnp.eye(3, dtype=A.dtype)
     p = jnp.sqrt(jnp.sum(B * B) / 6.0)
     p_safe = jnp.where(p > 0, p, 1.0)
     r = jnp.clip(det3(B / p_safe) / 2.0, -1.0, 1.0)
-    lam_max = jnp.where(p > 0, q + 2.0 * p * jnp.cos(jnp.arccos(r) / 3.0), q)
-    lam_safe = jnp.where(lam_max > 0, lam_max, 1.0)
-    S = jnp.maximum(tr - lam_max, 0.0)
-    P = det3(J) ** 2 / lam_safe
-    root = S + jnp.sqrt(jnp.maximum(S * S - 4.0 * P, 0.0))
-    lam_min = jnp.where(root > 0, 2.0 * P / jnp.where(root > 0, root, 1.0), 0.0)
-    return jnp.where(lam_max > 0, jnp.sqrt(jnp.clip(lam_min / lam_safe, 0.0, 1.0)), 0.0)
+    return jnp.where(p > 0, q + 2.0 * p * jnp.cos(jnp.arccos(r) / 3.0), q)
+
+
+def _adjugate_sym3(A: Array) -> Array:
+    c = lambda i, j, k, l: A[i, k] * A[j, l] - A[i, l] * A[j, k]  # noqa: E731
+    a00, a11, a22 = c(1, 2, 1, 2), c(0, 2, 0, 2), c(0, 1, 0, 1)
+    a01, a02, a12 = -c(0, 2, 1, 2), c(0, 1, 1, 2), -c(0, 1, 0, 2)
+    return jnp.stack([jnp.stack([a00, a01, a02]), jnp.stack([a01, a11, a12]), jnp.stack([a02, a12, a22])])
+
+
+def sigma_ratio3(J: Array) -> Array:
+    """``σ_min(J) / σ_max(J)`` of a 3×3 matrix in closed form (no LAPACK call in the loop).
+
+    With ``A = JᵀJ`` (eigenvalues λ1 ≥ λ2 ≥ λ3 = σ²), the adjugate ``adj A`` has
+    the largest eigenvalue λ1 λ2, so ``λ3 / λ1 = det(J)² / (λ_max(A) · λ_max(adj A))``:
+    only largest eigenvalues (trigonometric formula) and a determinant appear,
+    so small ratios keep their relative accuracy (≈ 1e-8 relative even for
+    repeated singular values, for ratios down to ~1e-5 in float64: det(J) has an
+    absolute error ~eps·σ_max³).
+    Not meant to be differentiated (health hooks compare it with a tolerance).
+    """
+    J = jax.lax.stop_gradient(jnp.asarray(J))
+    scale = jnp.max(jnp.abs(J))
+    J = J / jnp.where(scale > 0, scale, 1.0)  # the ratio is scale-free; this keeps det(J)² from underflowing
+    A = J.T @ J
+    l1 = _lam_max_sym3(A)
+    l12 = _lam_max_sym3(_adjugate_sym3(A))
+    den = l1 * l12
+    ratio2 = det3(J) ** 2 / jnp.where(den > 0, den, 1.0)
+    return jnp.where(den > 0, jnp.sqrt(jnp.clip(ratio2, 0.0, 1.0)), 0.0)
 
 
 def det3(A: Array) -> Array:
