@@ -12,6 +12,7 @@ import pytest
 
 from experiments.peers import geometry as geo
 from jaxrobot.robots import ups_pu
+from helpers import assert_close, directional_derivative
 
 X = np.array([0.5, 0.05, -0.03])  # the sanity pose of MODELS.md §1
 XD = np.array([0.1, -0.3, 0.2])
@@ -34,10 +35,8 @@ def test_joint_state_closes_the_loops():
         s = F[i] @ geo.rot_x(q1) @ geo.rot_y(q2) @ np.array([0.0, 0.0, 1.0])
         np.testing.assert_allclose(A[i] + l * s, np.array([0, 0, X[0]]) + R @ b[i], atol=1e-14)
     # rates: central finite difference of q along ẋ
-    eps = 1e-6
-    qp, _ = geo.joint_state(p, X + eps * XD, XD)
-    qm, _ = geo.joint_state(p, X - eps * XD, XD)
-    np.testing.assert_allclose(v, (qp - qm) / (2 * eps), rtol=1e-7, atol=1e-9)
+    q_rate = directional_derivative(lambda x: geo.joint_state(p, x, XD)[0], X, XD, eps=1e-6)
+    assert_close(v, q_rate, rtol=1e-7, atol=1e-9, what="joint rates")
 
 
 def test_mjcf_file_loads_with_the_right_structure():

@@ -11,6 +11,7 @@ from jaxrobot.control import reaching
 from jaxrobot.control.base import Controller, Reference
 from jaxrobot.robots import linear
 from jaxrobot.sim import SimConfig, simulate
+from helpers import central_difference
 
 GAINS = dict(k1=2.0, alpha=5.0, k2=0.3, beta=1.5)
 
@@ -42,7 +43,7 @@ def test_double_hyperbolic_gradient_at_zero(p):
     # FD slope of the independent formula confirms it; the far-field term adds
     # k2 β h^p to the secant slope (true derivative 0, reached slowly for p < 1)
     h = 1e-6
-    fd = (R_numpy(h, p=p, **GAINS) - R_numpy(-h, p=p, **GAINS)) / (2 * h)
+    fd = central_difference(lambda s: R_numpy(s, p=p, **GAINS), 0.0, eps=h)
     assert abs(fd - grads[0]) <= 1.01 * GAINS["k2"] * GAINS["beta"] * h**p + 1e-6
     # second-order: grads w.r.t. s of grad (curvature) must also be finite at 0
     d2 = jax.grad(jax.grad(lambda s: reaching.double_hyperbolic(s, p=p, **GAINS)))(0.0)

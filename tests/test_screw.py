@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxrobot import screw
+from helpers import assert_close, central_difference
 
 N = 16  # random samples per property
 TOL = 1e-12
@@ -253,15 +254,6 @@ def test_inertial_wrench_numbers_by_hand():
     np.testing.assert_allclose(w_o[3:], [0.0, 0.0, -5.0 - 2.0], atol=TOL)
 
 
-def _central_fd(f, x, h=1e-6):
-    cols = []
-    for k in range(x.size):
-        e = np.zeros_like(x)
-        e[k] = h
-        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
-    return np.stack(cols, -1)
-
-
 @pytest.mark.parametrize("mode", ["fwd", "rev"])
 def test_autodiff_matches_central_differences(mode):
     rng = _rng(11)
@@ -280,4 +272,4 @@ def test_autodiff_matches_central_differences(mode):
     J = jax.jit(jac(f))
     for _ in range(3):
         z = rng.normal(size=21)
-        np.testing.assert_allclose(J(z), _central_fd(f, z), rtol=1e-6, atol=1e-7)
+        assert_close(J(z), central_difference(f, z, eps=1e-6), rtol=1e-6, atol=1e-7)
