@@ -49,6 +49,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxrobot import metrics
+from jaxrobot import results
 from jaxrobot import scenarios as sc
 from jaxrobot.control.base import Controller
 from jaxrobot.sim import simulate
@@ -123,6 +124,8 @@ class SampleMetrics(NamedTuple):
     initial_error: Array  # (n,) initial offset of y
     dist_amplitude: Array  # () Euclidean norm of the disturbance amplitudes
     envelope: Array  # (T, n) max |e_i| over each of T equal time windows
+    result: Array = None  # () int32 code of jaxrobot.results (first failure; OK = 0)
+    t_result: Array = None  # (K,) first time of each result code, inf if never
 
 
 def _no_noise(cfg: sc.SamplerConfig) -> bool:
@@ -234,9 +237,11 @@ def sample_metrics(study: Study, cfg: MCConfig, gains: Any, sample: Samples) -> 
     summary = metrics.summarize(traj, cfg.stable_start, hf_cutoff=cfg.hf_cutoff)
     m = select_metrics(summary, envelope(traj.error, cfg.n_time), cfg)
     pert = sample.pert
+    outcome = results.classify(traj)
     return SampleMetrics(
         index=jnp.asarray(sample.index), mass_scale=pert.mass_scale, initial_error=pert.initial_error,
-        dist_amplitude=jnp.sqrt(jnp.sum(pert.dist_amplitude**2)), **m)
+        dist_amplitude=jnp.sqrt(jnp.sum(pert.dist_amplitude**2)), result=outcome.code,
+        t_result=outcome.t_result, **m)
 
 
 # --------------------------------------------------------------------------
@@ -476,6 +481,8 @@ def summarize(m: SampleMetrics) -> dict:
         n_valid=int(valid.sum()),
         statistics_over=f"the {int(valid.sum())} of {n} samples that neither diverged nor had a non-finite metric",
     )
+    if m.result is not None:  # per result code (jaxrobot.results): first failure / hit at any time
+        out.update(results=results.count(m.result), results_any=results.count_any(m.t_result))
     for name in STAT_FIELDS:
         out[name] = describe(getattr(m, name), valid)
     return out
