@@ -9,7 +9,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxrobot import metrics
+from jaxrobot import metrics, results
 from tuning.problem import Batch, Problem, rollout_batch
 
 
@@ -32,12 +32,15 @@ def summarize(trajs, band: float = 1e-4) -> dict:
     peak_force: max over rollouts of ``max_{t,i} |u_i|``;
     saturated_fraction: mean over rollouts of the fraction of time some input was at its limit;
     convergence_time: the slowest rollout's first time after which ``|e|∞ < band`` holds
-    (None if some rollout never settles). ``n``: rollouts, ``diverged``: how many diverged.
+    (None if some rollout never settles). ``n``: rollouts, ``diverged``: how many diverged;
+    ``results``: rollouts per result code (:func:`jaxrobot.results.count`).
     """
     r = jax.tree_util.tree_map(np.asarray, _summaries(trajs, band))
     stable = r.stable_max_error.max(axis=1)
     ok = ~r.diverged
     out = dict(n=int(ok.size), diverged=int((~ok).sum()))
+    # per result code of jaxrobot.results (first failure of each rollout), issue #16
+    out["results"] = results.count(np.asarray(jax.vmap(results.classify)(trajs).code))
     if ok.any():
         t_conv = float(r.convergence_time[ok, 0].max())
         out.update(
@@ -61,6 +64,8 @@ def write_json(path: str, data: dict) -> None:
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
         json.dump(data, f, indent=2, default=lambda o: np.asarray(o).tolist())
+        f.flush()
+        os.fsync(f.fileno())  # on disk before the rename: a crash leaves the old file or the new, never half
     os.replace(tmp, path)
 
 
