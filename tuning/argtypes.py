@@ -10,8 +10,9 @@ checked the same way.
 
 Files a user names (checkpoints, chunk files, gains files, configs) are
 checked where they are read: :class:`InputFileError` carries the file name
-and the problem, and :func:`guard` turns it (and any ``ValueError`` raised
-while reading user input) into one ``prog: error: FILE: problem`` line.
+and the problem; :class:`UsageError` is a combination of options found bad
+after parsing. :func:`run_main` (the ``__main__`` of a CLI) and :func:`guard`
+turn both into one ``prog: error: ...`` line, exit status 2, no traceback.
 
 Pure argparse/stdlib helpers: no JAX import, so ``--help`` and a refused
 command line stay instant.
@@ -25,7 +26,7 @@ import os
 from typing import Callable, Iterable, Optional, Sequence
 
 __all__ = [
-    "InputFileError", "guard", "load_json",
+    "InputFileError", "UsageError", "guard", "run_main", "load_json",
     "positive_int", "non_negative_int", "int_in",
     "finite_float", "finite_positive_float", "non_negative_float", "float_in", "fraction_in",
     "float_list", "int_list", "float_range", "name_list", "existing_file", "existing_dir", "output_dir",
@@ -249,6 +250,11 @@ def load_json(path, what: str = "JSON file", required: Sequence[str] = ()) -> di
     return data
 
 
+class UsageError(ValueError):
+    """A command line that parsed but makes no sense as a whole (checked after parsing, before any
+    compilation or write): e.g. a horizon that is not a whole number of control periods."""
+
+
 def guard(parser: argparse.ArgumentParser, fn: Callable, *args, catch=(InputFileError,), **kwargs):
     """Call ``fn(*args, **kwargs)``; a user's mistake (``catch``, default :class:`InputFileError`)
     becomes ``parser.error`` — one ``prog: error: ...`` line and exit status 2, no traceback."""
@@ -256,3 +262,10 @@ def guard(parser: argparse.ArgumentParser, fn: Callable, *args, catch=(InputFile
         return fn(*args, **kwargs)
     except catch as err:
         parser.error(str(err))
+
+
+def run_main(main: Callable, build_parser: Callable[[], argparse.ArgumentParser], argv=None) -> int:
+    """Entry point of a ``python -m`` CLI: ``main(argv)``, with a user's mistake found after parsing
+    (:class:`InputFileError`, :class:`UsageError`) reported as ``prog: error: ...``, exit status 2."""
+    result = guard(build_parser(), main, argv, catch=(InputFileError, UsageError))
+    return 0 if result is None else int(result)

@@ -15,39 +15,40 @@ import numpy as np
 
 from experiments.common import run_hash, write_json
 from jaxrobot import robots
+from tuning import argtypes as at
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m experiments.monte_carlo", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default="ups_pu", choices=list(robots.names()))
-    p.add_argument("--samples", type=int, default=4096)
-    p.add_argument("--chunk", type=int, default=256, help="samples per jitted chunk (rounded up to a multiple "
+    p.add_argument("--samples", type=at.positive_int, default=4096)
+    p.add_argument("--chunk", type=at.positive_int, default=256, help="samples per jitted chunk (rounded up to a multiple "
                    "of the device count); bounds memory at about chunk × steps × state size")
     p.add_argument("--controllers", default="", help="comma-separated registry names "
                    "(default: every controller with default gains for the robot)")
-    p.add_argument("--tuned", nargs="*", default=[], help="tuned_gains.json file(s) written by python -m tuning")
-    p.add_argument("--seed", type=int, default=0, help="PRNGKey of the samples")
-    p.add_argument("--horizon", type=float, default=None, help="simulated seconds (default: the scenario's)")
-    p.add_argument("--dt", type=float, default=None, help="control period [s] (default: the scenario's)")
-    p.add_argument("--sign-eps", type=float, default=0.0, help="tanh(s/eps) smoothing of sign; 0 = exact sign")
-    p.add_argument("--mismatch", type=float, default=0.2, help="true masses/inertias × U(1 ± m)")
-    p.add_argument("--amplitude", default="0,2", help="disturbance amplitude × U(lo, hi) of the nominal")
-    p.add_argument("--omega", default=f"{0.5 * math.pi},{4 * math.pi}", help="disturbance ω range [rad/s]")
-    p.add_argument("--initial-error", type=float, default=None, help="± initial error of y (robot default)")
-    p.add_argument("--noise-y", type=float, default=None, help="measurement noise std on y (robot default)")
-    p.add_argument("--noise-yd", type=float, default=None, help="measurement noise std on ẏ (robot default)")
-    p.add_argument("--u-limit", type=float, default=None, help="actuator limit |u| for 'saturated' (robot default)")
-    p.add_argument("--n-time", type=int, default=100, help="time windows of the |e|(t) envelope (band figure)")
+    p.add_argument("--tuned", nargs="*", type=at.existing_file, default=[], help="tuned_gains.json file(s) written by python -m tuning")
+    p.add_argument("--seed", type=at.non_negative_int, default=0, help="PRNGKey of the samples")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=None, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--dt", type=at.finite_positive_float, default=None, help="control period [s] (default: the scenario's)")
+    p.add_argument("--sign-eps", type=at.non_negative_float, default=0.0, help="tanh(s/eps) smoothing of sign; 0 = exact sign")
+    p.add_argument("--mismatch", type=at.fraction_in(0.0, 1.0, hi_open=True), default=0.2, help="true masses/inertias × U(1 ± m)")
+    p.add_argument("--amplitude", type=at.float_range(0.0), default="0,2", help="disturbance amplitude × U(lo, hi) of the nominal")
+    p.add_argument("--omega", type=at.float_range(0.0), default=f"{0.5 * math.pi},{4 * math.pi}", help="disturbance ω range [rad/s]")
+    p.add_argument("--initial-error", type=at.non_negative_float, default=None, help="± initial error of y (robot default)")
+    p.add_argument("--noise-y", type=at.non_negative_float, default=None, help="measurement noise std on y (robot default)")
+    p.add_argument("--noise-yd", type=at.non_negative_float, default=None, help="measurement noise std on ẏ (robot default)")
+    p.add_argument("--u-limit", type=at.finite_positive_float, default=None, help="actuator limit |u| for 'saturated' (robot default)")
+    p.add_argument("--n-time", type=at.positive_int, default=100, help="time windows of the |e|(t) envelope (band figure)")
     p.add_argument("--resume", action="store_true", help="skip chunks already saved under OUT/chunks")
-    p.add_argument("--out", default=None, help="output folder (default results/monte_carlo/<robot>)")
+    p.add_argument("--out", type=at.output_dir, default=None, help="output folder (default results/monte_carlo/<robot>)")
     p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
-    p.add_argument("--host-devices", default="auto",
+    p.add_argument("--host-devices", type=_host_devices, default="auto",
                    help="CPU devices to split this process's CPU into (XLA_FLAGS "
                         "--xla_force_host_platform_device_count): 'auto' = cores / processes, 'none' = leave "
                         "XLA_FLAGS alone, or a number. Only affects the CPU platform; set before JAX starts")
     p.add_argument("--coordinator", default=None, help="host:port of process 0 (multi-process runs)")
-    p.add_argument("--num-processes", type=int, default=1)
-    p.add_argument("--process-id", type=int, default=0)
+    p.add_argument("--num-processes", type=at.positive_int, default=1)
+    p.add_argument("--process-id", type=at.non_negative_int, default=0)
     p.add_argument("--docs", action="store_true",
                    help=f"also write the table into {os.path.join('docs', 'results', 'monte_carlo_<robot>.md')}")
     return p
@@ -95,21 +96,21 @@ def load_chunk(folder: str, c: int, start: int, stop: int, run_hash: str):
             meta = json.loads(str(z["_meta"]))
             arrays = {name: z[name] for name in mc.SampleMetrics._fields}
     except Exception as exc:  # zip/format/missing-field errors all mean the same thing here
-        raise ValueError(f"chunk file {path} is corrupt or incomplete ({type(exc).__name__}: {exc}); "
+        raise at.InputFileError(path, f"chunk file is corrupt or incomplete ({type(exc).__name__}: {exc}); "
                          f"delete it and rerun with --resume to recompute it") from exc
     if meta.get("run_hash") != run_hash:
-        raise ValueError(f"chunk file {path} was written by a different run configuration "
+        raise at.InputFileError(path, f"chunk file was written by a different run configuration "
                          f"(samples, chunk size/device count, gains, sampler, horizon, ...); rerun without "
                          f"--resume, or with the options of the interrupted run")
     if (meta.get("chunk"), meta.get("start"), meta.get("stop")) != (c, start, stop):
-        raise ValueError(f"chunk file {path} holds chunk {meta.get('chunk')} samples "
+        raise at.InputFileError(path, f"chunk file holds chunk {meta.get('chunk')} samples "
                          f"{meta.get('start')}..{meta.get('stop')}, expected chunk {c} samples {start}..{stop}")
     for name, a in arrays.items():
         if a.shape[:1] != (stop - start,):
-            raise ValueError(f"chunk file {path} is corrupt: field {name!r} has {a.shape[:1]} rows, "
+            raise at.InputFileError(path, f"chunk file is corrupt: field {name!r} has {a.shape[:1]} rows, "
                              f"expected {stop - start}")
     if not np.array_equal(arrays["index"], np.arange(start, stop)):
-        raise ValueError(f"chunk file {path} is corrupt: its sample indices are not {start}..{stop - 1}")
+        raise at.InputFileError(path, f"chunk file is corrupt: its sample indices are not {start}..{stop - 1}")
     return mc.SampleMetrics(**arrays)
 
 
@@ -178,19 +179,16 @@ def _entries(args) -> list[dict]:
     """(label, controller, gains source, study, gains) of every controller to evaluate."""
     from jaxrobot import montecarlo as mc
     from jaxrobot.control import registry
+    from jaxrobot.sim import check_config
     from tuning.transforms import gains_from_json
 
     spec = robots.get(args.robot)
     names = [s for s in args.controllers.split(",") if s] or _robot_controllers(args.robot)
     entries = [dict(label=name, controller=name, source="default gains", data=None) for name in names]
     for path in args.tuned:
-        with open(path) as f:
-            data = json.load(f)
-        for k in ("robot", "controller", "gains"):
-            if k not in data:
-                raise ValueError(f"tuned gains file {path} lacks {k!r}")
+        data = at.load_json(path, "tuned gains file", required=("robot", "controller", "gains"))
         if data["robot"] != args.robot:
-            raise ValueError(f"tuned gains file {path} is for robot {data['robot']!r}, not {args.robot!r}")
+            raise at.InputFileError(path, f"tuned gains file is for robot {data['robot']!r}, not {args.robot!r}")
         label = f"{data['controller']} (tuned)"
         while any(e["label"] == label for e in entries):
             label += "'"
@@ -199,13 +197,33 @@ def _entries(args) -> list[dict]:
     sc_kwargs = {k: v for k, v in (("horizon", args.horizon), ("dt", args.dt)) if v is not None}
     for e in entries:
         if e["controller"] not in registry.CONTROLLERS:
-            raise ValueError(f"unknown controller {e['controller']!r}; known: {sorted(registry.CONTROLLERS)}")
+            if e["data"] is not None:
+                raise at.InputFileError(e["source"], f"unknown controller {e['controller']!r}; known: "
+                                                     f"{sorted(registry.CONTROLLERS)}")
+            raise at.UsageError(f"argument --controllers: unknown controller {e['controller']!r}; known: {sorted(registry.CONTROLLERS)}")
         controller = registry.make(e["controller"], sign_eps=sign_eps)
         base = spec.default_gains(e["controller"])
-        gains = base if e["data"] is None else gains_from_json(base, e["data"]["gains"])
-        controller.validate(gains)
+        try:
+            gains = base if e["data"] is None else gains_from_json(base, e["data"]["gains"])
+            controller.validate(gains)
+        except ValueError as err:  # a tuned file for another controller, or bad gains in it
+            if e["data"] is None:
+                raise
+            raise at.InputFileError(e["source"], f"{err} (controller {e['controller']!r})") from None
         e.update(study=mc.make_study(spec, controller, **sc_kwargs), gains=gains)
+        try:  # horizon/dt checked before anything is compiled
+            check_config(e["study"].scenario.config)
+        except ValueError as err:
+            raise at.UsageError(f"argument --horizon/--dt: {err}") from None
     return entries
+
+
+def _host_devices(text: str) -> str:
+    """argparse type of --host-devices: 'auto', 'none' or an integer >= 1."""
+    if text in ("auto", "none"):
+        return text
+    at.positive_int(text)
+    return text
 
 
 def force_host_devices(spec: str, num_processes: int = 1) -> Optional[int]:
@@ -248,8 +266,8 @@ def main(argv=None) -> int:
     initial_error = pick(args.initial_error, spec.initial_error)
     noise_y, noise_yd = pick(args.noise_y, spec.noise_std[0]), pick(args.noise_yd, spec.noise_std[1])
     u_limit = pick(args.u_limit, float(np.max(spec.limits())))
-    sampler = sc.SamplerConfig(amplitude_scale=_pair(args.amplitude, "--amplitude"),
-                               omega_range=_pair(args.omega, "--omega"), mismatch=args.mismatch,
+    sampler = sc.SamplerConfig(amplitude_scale=args.amplitude,
+                               omega_range=args.omega, mismatch=args.mismatch,
                                initial_error=initial_error, noise_std=((noise_y,) * spec.n, (noise_yd,) * spec.n))
     cfg = mc.MCConfig(sampler=sampler, u_limit=u_limit, n_time=args.n_time)
     out = args.out or os.path.join("results", "monte_carlo", args.robot)
