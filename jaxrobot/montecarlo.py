@@ -95,8 +95,9 @@ class MCConfig(NamedTuple):
 
     sampler: sc.SamplerConfig = sc.SamplerConfig()
     # Actuator limit |u| [N or N·m]: a sample whose peak |u| exceeds it is
-    # counted as *saturated*. The simulation does not clip u (the question is
-    # "would this controller have asked for more than the actuator gives").
+    # counted as *saturated* (when the simulator does not clip u, the question is
+    # "would this controller have asked for more than the actuator gives"); so is
+    # one in which the simulator's drive limited an input (traj.saturated).
     u_limit: float = math.inf
     n_time: int = 100  # windows of the downsampled |e|(t) envelope
     stable_start: Optional[float] = None  # start of the stable stage [s]; None: second half
@@ -118,7 +119,7 @@ class SampleMetrics(NamedTuple):
     diverged: Array  # () bool, the simulator's flag
     t_diverged: Array  # () first non-finite time, inf if never
     nonfinite: Array  # () bool, some metric is not finite (excluded like diverged)
-    saturated: Array  # () bool, peak_force > u_limit
+    saturated: Array  # () bool, peak_force > u_limit, or the drive limited some input (saturated_fraction > 0)
     saturated_fraction: Array  # () fraction of time some input was at its limit (Summary; 0 if not recorded)
     mass_scale: Array  # () true-plant inertia factor of this sample
     initial_error: Array  # (n,) initial offset of y
@@ -165,7 +166,9 @@ def select_metrics(summary: metrics.Summary, envelope: Array, cfg: MCConfig) -> 
         diverged=summary.diverged,
         t_diverged=summary.t_diverged,
         nonfinite=~finite,
-        saturated=peak > cfg.u_limit,
+        # asked for more than the limit (peak of the applied u above it: the simulator did not
+        # clip), or the simulator's drive held an input at its limit at some sample
+        saturated=(peak > cfg.u_limit) | (summary.saturated_fraction > 0),
         saturated_fraction=summary.saturated_fraction,
     )
     return out

@@ -351,3 +351,25 @@ def test_chunk_files_resume_and_corruption(setup, chunk3, tmp_path):
     m3, info3 = run(False)  # no resume: starts afresh, overwriting the corrupt file
     assert info3["chunks_computed"] == 4
     _assert_same(m3, single)
+
+
+def test_saturation_counts_the_limit_and_the_drive():
+    from jaxrobot import metrics
+
+    def summary(peak, frac):
+        z = jnp.zeros(2)
+        return metrics.Summary(stable_max_error=z + 1e-3, stable_rms_error=z, rms_error=z, convergence_time=z,
+                               phase_neighbourhood=jnp.nan, peak_effort=jnp.array([peak, 1.0]),
+                               rms_effort=jnp.array([3.0, 4.0]), total_variation=jnp.array([1.0, 3.0]),
+                               hf_fraction=jnp.asarray(0.1), saturated_fraction=jnp.asarray(frac),
+                               diverged=jnp.asarray(False), t_diverged=jnp.asarray(jnp.inf))
+
+    env = jnp.zeros((4, 2))
+    below, above, drive = (mc.select_metrics(summary(p, f), env, CFG) for p, f in ((29.0, 0.0), (31.0, 0.0), (29.0, 0.25)))
+    assert not bool(below["saturated"]) and bool(above["saturated"]) and bool(drive["saturated"])
+    assert float(drive["saturated_fraction"]) == 0.25
+    # the selections: max over coordinates and inputs, input-mean TV, RMS over time and inputs
+    assert float(below["stable_error_max"]) == 1e-3 and float(below["peak_force"]) == 29.0
+    assert float(below["chattering"]) == 2.0
+    np.testing.assert_allclose(below["rms_force"], np.sqrt((9.0 + 16.0) / 2), rtol=1e-15)
+    assert not bool(below["nonfinite"])  # NaN phase neighbourhood (no surface) is not a metric here

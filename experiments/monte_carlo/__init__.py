@@ -32,8 +32,9 @@ Definitions. Stable-stage error: ``max_i max_{t ≥ T/2} |e_i(t)|`` (m for the
 3UPS/PU position, rad for its angles and for the 3-RRC joints: mixed units,
 as in seed 000's table). Chattering: total variation of u per second over the
 stable stage, averaged over the inputs. Peak force: ``max_{t,i} |u_i|``.
-Saturated: the peak force exceeded ``--u-limit`` (the actuator limit; the
-simulation does not clip). Diverged: the simulator's flag (non-finite or
+Saturated: the peak force exceeded ``--u-limit`` (the actuator limit, for a
+simulation that does not clip), or the simulator's drive held some input at its
+limit (``saturated_fraction``: the fraction of time it did). Diverged: the simulator's flag (non-finite or
 ``|state| > 1e6``); diverged samples (and any with a non-finite metric) are
 counted and excluded from the statistics.
 

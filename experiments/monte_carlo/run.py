@@ -313,7 +313,7 @@ def main(argv=None) -> int:
         folder = os.path.join(out, "chunks", e["label"].replace(" ", "_").replace("(", "").replace(")", ""))
         m, info = run_controller(e["label"], e["study"], cfg, e["gains"], samples, args.chunk, mesh, folder,
                                  run_hash(desc), args.resume, log=log, write=main_process)
-        m = m._replace(saturated=np.asarray(m.peak_force) > u_limit)
+        m = m._replace(saturated=(np.asarray(m.peak_force) > u_limit) | (np.asarray(m.saturated_fraction) > 0))
         results[e["label"]] = m
         s = mc.summarize(m)
         extra = {} if e["data"] is None else dict(tuned_with_sign_eps=e["data"].get("sign_eps"))
@@ -344,7 +344,8 @@ def main(argv=None) -> int:
                 hf_fraction=f"fraction of the energy of du/dt above {cfg.hf_cutoff} Hz over t >= T/2",
                 peak_force=f"max over t and inputs of |u_i| [{spec.actuator_unit}]",
                 rms_force=f"RMS of u over t and inputs [{spec.actuator_unit}]",
-                saturated=f"peak_force > u_limit = {u_limit} {spec.actuator_unit} (u is not clipped)",
+                saturated=f"peak_force > u_limit = {u_limit} {spec.actuator_unit} (when the simulator does not "
+                          "clip u), or the simulator's drive held some input at its limit at some sample",
                 saturated_fraction="fraction of the samples of a run at which the simulator's drive held some "
                                    "input at its limit (0 when the simulator records none)",
                 diverged="simulator flag: state non-finite or |state| > 1e6; counted, excluded from statistics",
