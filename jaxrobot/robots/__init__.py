@@ -14,6 +14,8 @@ _MODULES = {
     "ups_pu": "jaxrobot.robots.ups_pu",  # 3UPS/PU, seed 000, scenario U
     "rrc": "jaxrobot.robots.rrc",  # 3-RRC, seed 001, scenario R
     "linear": "jaxrobot.robots.linear",  # unit-mass double integrators (tests, examples)
+    "stewart": "jaxrobot.robots.stewart",  # 6-UPS Stewart-Gough, MODELS.md 5.1, scenario S (built)
+    "delta": "jaxrobot.robots.delta",  # 3-RUU Delta, MODELS.md 5.2, scenario D (built)
 }
 _SPECS: dict[str, RobotSpec] = {}
 

@@ -475,6 +475,7 @@ class Robot:
                              f"legs without one: {[l.name for l in desc.legs if l.ik is None]}")
         self.route = route
         self._st = st
+        self._ups_rods = False
         self.home_y = self._home_coordinates()
         # branches of the closed-form IKs: the ones that reproduce the home configuration
         p0 = default_params(desc)
@@ -490,6 +491,7 @@ class Robot:
             else:
                 branches.append(1.0)
         self._st = st._replace(leg_branch=tuple(branches))
+        self._ups_rods = route == "screw" and self._check_ups_rods()
         self.default_params = lambda: default_params(desc)
 
     # ---- kinematics -------------------------------------------------------
@@ -556,7 +558,11 @@ class Robot:
         return q[jnp.asarray([off[i] + k for i, k in self._st.actuated])]
 
     def actuation_jacobian(self, params: Params, y: Array) -> Array:
-        """``J = ∂l/∂y`` (n_act, n); ``l̇ = J ẏ``."""
+        """``J = ∂l/∂y`` (n_act, n); ``l̇ = J ẏ`` (UPS legs: rows ``s_iᵀ [−r̂_i, I] T``)."""
+        if self._ups_rods:
+            T, _, _ = self.platform_twist_map(params, y, jnp.zeros_like(y))
+            r, _, s, _ = self._ups_legs(params, y)
+            return jnp.einsum("li,lin->ln", s, T[None, 3:, :] - screw.hat(r) @ T[None, :3, :])
         return jax.jacfwd(lambda v: self.actuated_values(params, v))(y)
 
     def forward_kinematics(self, params: Params, l: Array, iters: int = 8, y0: Array | None = None) -> Array:
@@ -636,14 +642,14 @@ class Robot:
         (Rs, cs), (Rd, cd) = jax.jvp(lambda v: self.body_poses_full(params, v), (q,), (qd,))
         return Rs, cs, screw.vee(Rd @ jnp.swapaxes(Rs, -1, -2)), cd
 
-    def _rigid_terms(self, params: Params, twists: Callable, q: Array, qd: Array):
+    def _rigid_terms(self, params: Params, twists: Callable, q: Array, qd: Array, platform_only: bool = False):
         """``M`` (k, k) and ``h`` (k,) of ``M q̈ + h = Q`` by virtual work over every body.
 
         ``twists(q, q̇) -> (R, c, ω, v_c)``; ``J_k = ∂(ω_k, v_k)/∂q̇``; ``h`` is minus the
         generalized inertial + gravity force at ``q̈ = 0``: inertial wrench
         ``(−m a_c, −(I ω̇ + ω × I ω))`` with ``(ω̇, a_c) = ∂(ω, v)/∂q q̇``, gravity ``−m g e_z``.
         """
-        m, I0 = self._masses(params)
+        m, I0 = (params.platform.mass, params.platform.inertia) if platform_only else self._masses(params)
         Jw, Jv = jax.jacfwd(lambda v: twists(q, v)[2:])(qd)  # (nb, 3, k) each
         (Rs, _, om, _), (_, _, omd, ac) = jax.jvp(lambda x: twists(x, qd), (q,), (qd,))
         Ic = Rs @ I0 @ jnp.swapaxes(Rs, -1, -2)
@@ -661,8 +667,103 @@ class Robot:
     # ---- screw route ------------------------------------------------------
 
     def mass_bias(self, params: Params, y: Array, yd: Array) -> tuple[Array, Array]:
-        """``(M(y), h(y, ẏ))`` of ``M ÿ + h = Jᵀ u + d`` (no friction), screw route."""
+        """``(M(y), h(y, ẏ))`` of ``M ÿ + h = Jᵀ u + d`` (no friction), screw route.
+
+        UPS legs with rod bodies take the closed-form sums of :meth:`_ups_mass_bias`;
+        everything else :meth:`mass_bias_generic` (the same virtual work by autodiff).
+        """
+        if self._ups_rods:
+            return self._ups_mass_bias(params, y, yd)
+        return self.mass_bias_generic(params, y, yd)
+
+    def mass_bias_generic(self, params: Params, y: Array, yd: Array) -> tuple[Array, Array]:
+        """Screw route with every body's screw Jacobian by autodiff (the reference)."""
         return self._rigid_terms(params, lambda a, b: self._twists_screw(params, a, b), y, yd)
+
+    def platform_twist_map(self, params: Params, y: Array, yd: Array):
+        """``T(y)`` (6, n), ``ξ_p = T ẏ`` (6,) and ``Ṫ ẏ`` (6,): the platform twist ``(ω, v_O)``
+        about its origin and its rate at ``ÿ = 0``."""
+        def tw(a, b):
+            (Rp, _), (Rd, pd) = jax.jvp(lambda v: self.platform_pose(params, v), (a,), (b,))
+            return jnp.concatenate([screw.vee(Rd @ Rp.T), pd])
+
+        T = jax.jacfwd(lambda v: tw(y, v))(yd)
+        xi, xid = jax.jvp(lambda v: tw(v, yd), (y,), (yd,))
+        return T, xi, xid
+
+    def _ups_legs(self, params: Params, y: Array):
+        """Per-leg quantities of UPS legs (arrays over legs): A, r = R_p b, B, l, s and the
+        leg numbers m1, e1, I1, m2, e2, I2 read off the rod bodies."""
+        Rp, pp = self.platform_pose(params, y)
+        r = params.anchor @ Rp.T
+        A = jnp.stack([c.point[0] for c in params.legs])
+        L = pp + r - A
+        l = jnp.sqrt(jnp.sum(L * L, -1))
+        s0 = jnp.stack([c.axis[2] for c in params.legs])
+        m1 = jnp.stack([c.mass[0] for c in params.legs])
+        m2 = jnp.stack([c.mass[1] for c in params.legs])
+        e1 = jnp.sum((jnp.stack([c.com[0] for c in params.legs]) - A) * s0, -1)
+        e2 = jnp.sum((params.end - jnp.stack([c.com[1] for c in params.legs])) * s0, -1)
+        I1 = 0.5 * jnp.stack([jnp.trace(c.inertia[0]) for c in params.legs])
+        I2 = 0.5 * jnp.stack([jnp.trace(c.inertia[1]) for c in params.legs])
+        return r, l, L / l[:, None], (m1, e1, I1, m2, e2, I2)
+
+    def _ups_mass_bias(self, params: Params, y: Array, yd: Array):
+        """Closed-form screw route for UPS legs whose two parts are rods on the leg axis.
+
+        The virtual work of both leg parts (lower ``(−m1 e1 s̈, −I1 ω̇_i)`` about
+        ``A + e1 s``, upper ``(−m2 (a_B − e2 s̈), −I2 ω̇_i)`` about ``B − e2 s``, ``ω_i = s × ṡ``)
+        and their weights, through the transposed leg screw Jacobians, is one force at ``B_i``
+        (``robots/ups_pu.py`` derives it)::
+
+            F_Bi = −(m2 I + μ_i P_i) a_Bi + 2 l̇_i ν_i ṡ_i − m2 e2 |ṡ_i|² s_i
+                   + (m2 e2 − m1 e1) g P_i e_z / l_i − m2 g e_z,
+            μ = (I1 + I2 + m1 e1² + m2 e2² − 2 m2 e2 l)/l²,  ν = μ + m2 e2 / l
+
+        projected with ``K_i = ∂v_Bi/∂ẏ = [−r̂_i, I] T``: ``M_legs = Σ K_iᵀ (m2 I + μ_i P_i) K_i``,
+        ``h_legs = −Σ K_iᵀ F_Bi|_{ÿ=0}``. The platform chain's bodies by :meth:`_rigid_terms`.
+        """
+        M, h = self._rigid_terms(params, lambda a, b: self._twists_platform(params, a, b), y, yd, platform_only=True)
+        T, xi, xid = self.platform_twist_map(params, y, yd)
+        r, l, s, (m1, e1, I1, m2, e2, I2) = self._ups_legs(params, y)
+        om, vO, omd, aO = xi[:3], xi[3:], xid[:3], xid[3:]
+        K = T[None, 3:, :] - screw.hat(r) @ T[None, :3, :]  # (L, 3, n)
+        vB = vO + jnp.cross(om, r)
+        aB = aO + jnp.cross(omd, r) + jnp.cross(om, jnp.cross(om, r))
+        ld = jnp.sum(s * vB, -1)
+        sd = (vB - s * ld[:, None]) / l[:, None]
+        Ie = I1 + I2 + m1 * e1**2 + m2 * e2**2
+        mu = (Ie - 2 * m2 * e2 * l) / l**2
+        nu = mu + m2 * e2 / l
+        Pa = aB - s * jnp.sum(s * aB, -1)[:, None]
+        ez = jnp.zeros(3, s.dtype).at[2].set(1.0)
+        grav = (m2 * e2 - m1 * e1) * params.g / l
+        F = (-(m2[:, None] * aB + mu[:, None] * Pa) + (2 * ld * nu)[:, None] * sd
+             - (m2 * e2 * jnp.sum(sd * sd, -1))[:, None] * s
+             + grav[:, None] * (ez - s * s[:, 2:3]) - (m2 * params.g)[:, None] * ez)
+        Meff = (m2 + mu)[:, None, None] * jnp.eye(3, dtype=s.dtype) - mu[:, None, None] * (s[:, :, None] * s[:, None, :])
+        M = M + jnp.einsum("lin,lij,ljm->nm", K, Meff, K)
+        h = h - jnp.einsum("lin,li->n", K, F)
+        return M, h
+
+    def _twists_platform(self, params: Params, y: Array, yd: Array):
+        (Rq, cq), (Rdq, cdq) = jax.jvp(lambda v: tuple(map(jnp.stack, self._platform_bodies(params, v))), (y,), (yd,))
+        return Rq, cq, screw.vee(Rdq @ jnp.swapaxes(Rq, -1, -2)), cdq
+
+    def _check_ups_rods(self) -> bool:
+        """Every leg a UPS leg (ups_leg layout) whose parts are rods with coms on the leg axis."""
+        for leg in self.desc.legs:
+            if leg.ik != "ups" or tuple(j.kind for j in leg.joints) != ("R", "R", "P") \
+                    or tuple(b.link for b in leg.bodies) != (1, 2):
+                return False
+            s0, A = np.asarray(leg.joints[2].axis), np.asarray(leg.joints[0].point)
+            P0 = np.eye(3) - np.outer(s0, s0)
+            for b in leg.bodies:
+                I = _inertia(b.inertia)
+                if np.linalg.norm(P0 @ (np.asarray(b.com) - A)) > 1e-12 \
+                        or not np.allclose(I, 0.5 * np.trace(I) * P0, atol=1e-15):
+                    return False
+        return True
 
     def _friction(self, params: Params, ld: Array) -> Array:
         return params.viscous * ld + params.coulomb * jnp.tanh(ld / params.v_s)

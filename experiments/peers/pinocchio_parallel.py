@@ -1,0 +1,142 @@
+"""Pinocchio model of any described parallel robot (:mod:`jaxrobot.robots.parallel`).
+
+Built from the :class:`~jaxrobot.robots.parallel.Description` itself, not from the
+toolkit's dynamics: every chain (the platform's coordinate chain first, then the
+legs) becomes a branch of a Pinocchio kinematic tree, one 1-DOF joint per
+elementary joint — ``JointModelRevoluteUnaligned(axis)`` or
+``JointModelPrismaticUnaligned(axis)`` placed at its home point (all frames
+parallel to the base frame at home, so placements are translations), Pinocchio's
+joint value ``q − home``. Bodies are appended to their link's joint with their
+mass, centre of mass and inertia at home. Each ``S`` cut is a
+``RigidConstraintModel(CONTACT_3D)`` between the leg's last joint frame (at the
+cut point) and the platform point; forward dynamics is
+``pinocchio.constraintDynamics`` (KKT with the contact Cholesky, proximal
+``mu = 0``: exact). Generalized forces: ``u − c q̇ − f_c tanh(q̇/v_s)`` on the
+actuated joints, the disturbance ``d`` on the platform chain's joints (its
+virtual work is ``δyᵀ d``).
+
+The tree state of a pose comes from the caller's full coordinates (the robot's
+``full_coordinates`` and ``rate_map``); :func:`loop_gaps` measures the loop
+closures in Pinocchio so a test can check that the state is consistent.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class PinocchioParallel(NamedTuple):
+    model: Any
+    data: Any
+    constraints: Any
+    constraint_data: Any
+    settings: Any
+    q_index: np.ndarray  # (n_q,) Pinocchio q index of each toolkit coordinate (legs..., y)
+    home: np.ndarray  # (n_q,) home values in toolkit order
+    actuated: np.ndarray  # (n_act,) Pinocchio v indices of the actuated joints
+    platform_v: np.ndarray  # (n,) Pinocchio v index of coordinate y_j
+    friction: tuple  # (viscous (n_act,), coulomb (n_act,), v_s)
+
+
+def build(desc, params=None) -> PinocchioParallel:
+    """The Pinocchio tree + loop constraints of ``desc`` (numbers from ``params`` if given)."""
+    import pinocchio as pin
+
+    from jaxrobot.robots import parallel as pr
+
+    params = pr.default_params(desc) if params is None else params
+    model = pin.Model()
+    model.gravity = pin.Motion(np.array([0.0, 0.0, -float(params.g)]), np.zeros(3))
+
+    def add_chain(kinds, cp, body_links):
+        axis, point = np.asarray(cp.axis, float), np.asarray(cp.point, float)
+        parent, prev = 0, np.zeros(3)
+        ids = []
+        for k, kind in enumerate(kinds):
+            jm = pin.JointModelRevoluteUnaligned(axis[k]) if kind == "R" else pin.JointModelPrismaticUnaligned(axis[k])
+            jid = model.addJoint(parent, jm, pin.SE3(np.eye(3), point[k] - prev), f"j{model.njoints}")
+            ids.append(jid)
+            parent, prev = jid, point[k]
+        mass, com, inertia = (np.asarray(v, float) for v in (cp.mass, cp.com, cp.inertia))
+        for b, k in enumerate(body_links):
+            model.appendBodyToJoint(ids[k], pin.Inertia(float(mass[b]), com[b] - point[k], inertia[b]),
+                                    pin.SE3.Identity())
+        return ids, point
+
+    st = pr._structure(desc)
+    plat_ids, plat_pts = add_chain(st.plat_kinds, params.platform, st.plat_body_links)
+    leg_ids = [add_chain(st.leg_kinds[i], params.legs[i], st.leg_body_links[i]) for i in range(len(desc.legs))]
+    end, anchor, origin = (np.asarray(v, float) for v in (params.end, params.anchor, params.origin))
+    cms = pin.StdVec_RigidConstraintModel()
+    for i, (ids, pts) in enumerate(leg_ids):
+        if st.leg_cut[i] != "S":
+            raise ValueError(f"leg {desc.legs[i].name!r}: only S cuts have a Pinocchio peer here")
+        cms.append(pin.RigidConstraintModel(
+            pin.ContactType.CONTACT_3D, model, ids[-1], pin.SE3(np.eye(3), end[i] - pts[-1]),
+            plat_ids[-1], pin.SE3(np.eye(3), origin + anchor[i] - plat_pts[-1]), pin.ReferenceFrame.LOCAL))
+    data = model.createData()
+    cds = pin.StdVec_RigidConstraintData()
+    for c in cms:
+        cds.append(c.createData())
+    pin.initConstraintDynamics(model, data, cms, cds)
+    settings = pin.ProximalSettings(1e-14, 0.0, 1)
+    # toolkit order: legs' joints, then y (platform chain joint k holds y[coords[k]])
+    q_index, home = [], []
+    for i, (ids, _) in enumerate(leg_ids):
+        q_index += [model.joints[j].idx_q for j in ids]
+        home += list(np.asarray(params.legs[i].home, float))
+    plat_q = [model.joints[j].idx_q for j in plat_ids]
+    plat_home = np.asarray(params.platform.home, float)
+    y_index, y_home = [0] * st.n, [0.0] * st.n
+    for k, c in enumerate(st.plat_coords):
+        y_index[c], y_home[c] = plat_q[k], plat_home[k]
+    actuated = np.array([model.joints[leg_ids[i][0][k]].idx_v for i, k in st.actuated])
+    friction = (np.asarray(params.viscous, float), np.asarray(params.coulomb, float), float(params.v_s))
+    return PinocchioParallel(model, data, cms, cds, settings, np.array(q_index + y_index), np.array(home + y_home),
+                             actuated, np.array(y_index), friction)
+
+
+def tree_state(robot: PinocchioParallel, q, qd) -> tuple[np.ndarray, np.ndarray]:
+    """Pinocchio (q, v) of the toolkit's full coordinates and rates ``(q_legs…, y)``."""
+    qp, vp = np.zeros(robot.model.nq), np.zeros(robot.model.nv)
+    qp[robot.q_index] = np.asarray(q, float) - robot.home
+    vp[robot.q_index] = np.asarray(qd, float)
+    return qp, vp
+
+
+def joint_torques(robot: PinocchioParallel, v, u, d=None) -> np.ndarray:
+    c, fc, vs = robot.friction
+    tau = np.zeros(robot.model.nv)
+    va = v[robot.actuated]
+    tau[robot.actuated] = np.asarray(u, float) - c * va - fc * np.tanh(va / vs)
+    if d is not None:
+        tau[robot.platform_v] += np.asarray(d, float)
+    return tau
+
+
+def forward_dynamics(robot: PinocchioParallel, q, qd, u, d=None) -> np.ndarray:
+    """ÿ (n,) by ``pinocchio.constraintDynamics`` at the tree state of ``(q, q̇)``."""
+    import pinocchio as pin
+
+    qp, vp = tree_state(robot, q, qd)
+    a = pin.constraintDynamics(robot.model, robot.data, qp, vp, joint_torques(robot, vp, u, d),
+                               robot.constraints, robot.constraint_data, robot.settings)
+    return np.asarray(a)[robot.platform_v]
+
+
+def loop_gaps(robot: PinocchioParallel, q, qd) -> tuple[float, float]:
+    """Max position gap [m] and max relative velocity [m/s] over the loop cuts, computed by Pinocchio."""
+    import pinocchio as pin
+
+    qp, vp = tree_state(robot, q, qd)
+    pin.forwardKinematics(robot.model, robot.data, qp, vp)
+    gap, vel = 0.0, 0.0
+    for c in robot.constraints:
+        o1 = robot.data.oMi[c.joint1_id] * c.joint1_placement
+        o2 = robot.data.oMi[c.joint2_id] * c.joint2_placement
+        gap = max(gap, float(np.max(np.abs(o1.translation - o2.translation))))
+        v1 = o1.rotation @ (c.joint1_placement.actInv(robot.data.v[c.joint1_id])).linear
+        v2 = o2.rotation @ (c.joint2_placement.actInv(robot.data.v[c.joint2_id])).linear
+        vel = max(vel, float(np.max(np.abs(v1 - v2))))
+    return gap, vel
