@@ -1,11 +1,24 @@
-"""The README's example runs as printed and its gradient matches finite differences."""
+"""The README's example runs, and the numbers it prints are right.
+
+Contract with the README (its first ```python block): it defines ``traj`` (the
+:class:`jaxrobot.sim.Trajectory` it reports on), ``loss`` (a scalar function of
+``gains``), ``gains`` and ``grads = jax.grad(loss)(gains)``, and prints numbers.
+Every printed decimal number must be, to its printed precision, one of the
+independently computed figures below: a tracking-error or effort figure of
+``traj`` recomputed with numpy from ``y``, ``ref.y`` and ``u``, or an entry of
+the central-difference gradient of ``loss`` (never ``grads`` itself).
+"""
 import pathlib
 import re
 
 import jax
 import numpy as np
 
+from helpers import central_difference
+from jaxrobot.sim import Trajectory
+
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 
 def _example_source():
@@ -14,17 +27,55 @@ def _example_source():
     return blocks[0]
 
 
-def test_readme_example_runs_and_its_gradient_is_right(capsys):
-    src = _example_source()
-    assert len([l for l in src.splitlines() if l.strip()]) <= 16
+def _printed_numbers(text):
+    """Decimal numbers (with a point or an exponent) and the half-unit of their last printed digit."""
+    out = []
+    for tok in NUMBER.findall(text):
+        if not re.search(r"[.eE]", tok):
+            continue  # integers: counts, shapes, indices
+        mant, _, exp = tok.lower().partition("e")
+        decimals = len(mant.split(".")[1]) if "." in mant else 0
+        out.append((float(tok), 0.5 * 10.0 ** (int(exp or 0) - decimals)))
+    return out
+
+
+def _trajectory_figures(traj):
+    """max, RMS and mean square of e = y − y_d (all, per coordinate, last half), peak and RMS |u|."""
+    t = np.asarray(traj.t)
+    e = np.asarray(traj.y) - np.asarray(traj.ref.y)
+    u = np.asarray(traj.u)
+    figs = []
+    for sel in (slice(None), t >= 0.5 * t[-1]):
+        for x in (e[sel], u[sel]):
+            a = np.abs(x)
+            figs += [a.max(), np.sqrt(np.mean(x**2)), np.mean(x**2), np.sum(x**2) / x.shape[1]]
+            figs += list(a.max(axis=0)) + list(np.sqrt(np.mean(x**2, axis=0))) + list(np.mean(x**2, axis=0))
+    figs += list(np.abs(e[-1])) + [np.abs(e[-1]).max()]
+    return np.asarray(figs)
+
+
+def test_readme_example_runs_and_prints_right_numbers(capsys):
     ns = {}
-    exec(compile(src, str(README), "exec"), ns)
+    exec(compile(_example_source(), str(README), "exec"), ns)
     out = capsys.readouterr().out
-    assert out.strip(), "the example prints its result"
-    loss, kp = jax.jit(ns["loss"]), ns["gains"].kp
-    g = jax.grad(ns["loss"])(kp)
-    h = 1e-3 * np.asarray(kp)
-    for i in range(kp.shape[0]):
-        fd = (loss(kp.at[i].add(h[i])) - loss(kp.at[i].add(-h[i]))) / (2 * h[i])
-        np.testing.assert_allclose(g[i], fd, rtol=1e-4)
-    assert np.all(np.asarray(g) < 0)  # stiffer position gain, smaller error, under this mismatch
+    for name in ("traj", "loss", "gains", "grads"):
+        assert name in ns, f"the README example must define {name!r} (tests/test_readme.py)"
+    traj, loss, gains, grads = ns["traj"], ns["loss"], ns["gains"], ns["grads"]
+    assert isinstance(traj, Trajectory)
+    assert not bool(traj.diverged)
+
+    # the gradient against central differences of the example's own loss (relative steps)
+    fd = central_difference(jax.jit(loss), gains, eps=1e-4, min_scale=1e-2)
+    for g, f in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(fd)):
+        np.testing.assert_allclose(np.asarray(g), f, rtol=1e-4, atol=1e-9 * np.max(np.abs(f)))
+
+    # every printed decimal number is an independently computed figure
+    printed = _printed_numbers(out)
+    assert printed, f"the example prints no number: {out!r}"
+    fd_entries = np.concatenate([np.ravel(f) for f in jax.tree_util.tree_leaves(fd)])
+    figures = _trajectory_figures(traj)
+    for value, half_unit in printed:
+        ok_traj = np.abs(figures - value) <= half_unit + 1e-9 * np.abs(figures)
+        ok_grad = np.abs(fd_entries - value) <= half_unit + 1e-4 * np.abs(fd_entries)
+        assert ok_traj.any() or ok_grad.any(), (
+            f"printed {value!r} is neither a figure of traj nor an entry of the gradient\n{out}")
