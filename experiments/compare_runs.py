@@ -17,6 +17,8 @@ import math
 import os
 import sys
 
+from tuning import argtypes as at  # issue #16: argparse validators
+
 IGNORE = ("timing", "wall_time", "_s", "seconds", "load", "time_s", "path", "source", "version", "date",
           "host", "platform", "compile", "throughput", "per_s", "cache", "gains_source", "command",
           "cost_over", "forward_equivalent")
@@ -77,10 +79,10 @@ def _pairs(a: str, b: str):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.compare_runs", description=__doc__.split("\n")[0])
-    p.add_argument("a", help="metrics.json or results folder of run A")
-    p.add_argument("b", help="the same for run B")
-    p.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance (default 1e-9)")
-    p.add_argument("--atol", type=float, default=1e-300, help="absolute tolerance (default 1e-300)")
+    p.add_argument("a", type=at.existing_path, help="metrics.json or results folder of run A")
+    p.add_argument("b", type=at.existing_path, help="the same for run B")
+    p.add_argument("--rtol", type=at.non_negative_float, default=1e-9, help="relative tolerance (default 1e-9)")
+    p.add_argument("--atol", type=at.non_negative_float, default=1e-300, help="absolute tolerance (default 1e-300)")
     p.add_argument("--ignore", default=",".join(IGNORE), help="comma-separated key fragments to skip")
     args = p.parse_args(argv)
     ignore = tuple(s for s in args.ignore.split(",") if s)

@@ -27,8 +27,10 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrobot import robots
 from jaxrobot.scenarios import SamplerConfig
 from tuning import objective, problem as P, report, trainer, transforms
+from tuning import argtypes as at  # issue #16: argparse validators
 
 
 def _flatten(theta):
@@ -161,15 +163,15 @@ def rollouts_to_within(curve, target):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--robot", default="ups_pu")
+    p.add_argument("--robot", default="ups_pu", choices=list(robots.names()))
     p.add_argument("--controller", default="hclsmc_observer")
-    p.add_argument("--horizon", type=float, default=2.0, help="simulated seconds per rollout")
-    p.add_argument("--batch", type=int, default=4)
-    p.add_argument("--eval-batch", type=int, default=8)
-    p.add_argument("--budget", type=float, default=400, help="forward-rollout equivalents per method and seed")
-    p.add_argument("--seeds", type=int, default=3)
-    p.add_argument("--lr", type=float, default=0.05)
-    p.add_argument("--sigma", type=float, default=0.3, help="search scale in log-gain space (random search, CMA-ES)")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=2.0, help="simulated seconds per rollout")
+    p.add_argument("--batch", type=at.positive_int, default=4)
+    p.add_argument("--eval-batch", type=at.positive_int, default=8)
+    p.add_argument("--budget", type=at.finite_positive_float, default=400, help="forward-rollout equivalents per method and seed")
+    p.add_argument("--seeds", type=at.positive_int, default=3)
+    p.add_argument("--lr", type=at.finite_positive_float, default=0.05)
+    p.add_argument("--sigma", type=at.finite_positive_float, default=0.3, help="search scale in log-gain space (random search, CMA-ES)")
     p.add_argument("--out", default=os.path.join("results", "tuning_comparison"))
     args = p.parse_args(argv)
     jax.config.update("jax_enable_x64", True)

@@ -29,7 +29,8 @@ __all__ = [
     "InputFileError", "UsageError", "guard", "run_main", "load_json",
     "positive_int", "non_negative_int", "int_in",
     "finite_float", "finite_positive_float", "non_negative_float", "float_in", "fraction_in",
-    "float_list", "int_list", "float_range", "name_list", "existing_file", "existing_dir", "output_dir",
+    "float_list", "int_list", "float_range", "name_list", "checked", "check_horizon",
+    "existing_file", "existing_dir", "existing_path", "output_dir",
 ]
 
 
@@ -192,12 +193,41 @@ def name_list(allowed: Iterable[str], allow_empty: bool = True, sep: str = ",") 
     return _named(parse, "names")
 
 
+def checked(parse: Callable[[str], object]) -> Callable[[str], str]:
+    """Validate with ``parse`` but hand the text on unchanged (for options the program splits itself)."""
+
+    def keep(text: str) -> str:
+        parse(text)
+        return text
+
+    return _named(keep, getattr(parse, "__name__", "value"))
+
+
+def check_horizon(parser: argparse.ArgumentParser, horizon: Optional[float], dt: Optional[float],
+                  what: str = "--horizon/--dt") -> None:
+    """``parser.error`` unless the horizon is at least one control period and a whole number of them
+    (None: the scenario's value, not checked here)."""
+    if horizon is None or dt is None:
+        return
+    ratio = horizon / dt
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+        parser.error(f"argument {what}: the horizon {horizon:g} s must be a whole number (>= 1) of control "
+                     f"periods dt = {dt:g} s")
+
+
 def existing_file(text: str) -> str:
     """A path to an existing regular file."""
     if not os.path.exists(text):
         raise argparse.ArgumentTypeError(f"{text}: no such file")
     if not os.path.isfile(text):
         raise argparse.ArgumentTypeError(f"{text}: not a regular file")
+    return text
+
+
+def existing_path(text: str) -> str:
+    """A path to an existing file or folder."""
+    if not os.path.exists(text):
+        raise argparse.ArgumentTypeError(f"{text}: no such file or folder")
     return text
 
 

@@ -60,6 +60,7 @@ from experiments.benchmarks import harness
 from experiments.benchmarks.harness import machine_info
 from experiments.benchmarks.tables import render_table, summarize
 from experiments.common import write_json
+from tuning import argtypes as at  # issue #16: argparse validators
 
 SECTIONS = ("throughput", "profile", "gradient", "mujoco", "pinocchio", "scipy")
 
@@ -123,29 +124,29 @@ def _ints(s: str) -> list:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m experiments.benchmarks", description=__doc__.split("\n")[0])
-    p.add_argument("--sections", default=",".join(SECTIONS), help=f"comma list of {SECTIONS}")
-    p.add_argument("--batches", default="1,64,1024,8192")
-    p.add_argument("--steps", default="1000,250,50,20", help="control steps (1 ms) per batch size")
-    p.add_argument("--dtypes", default="float32,float64")
-    p.add_argument("--repeats", type=int, default=5, help="timed warm runs per figure (median)")
-    p.add_argument("--budget", type=float, default=15.0, help="seconds of timed runs per figure (fewer repeats if longer)")
-    p.add_argument("--grad-horizons", default="1000,4000,16000", help="control steps")
-    p.add_argument("--grad-remat", default="none,step,segment")
-    p.add_argument("--grad-batch", type=int, default=8, help="rollouts in the loss (the tuning CLI's default)")
-    p.add_argument("--grad-dtype", default="float32")
+    p.add_argument("--sections", type=at.checked(at.name_list(SECTIONS, allow_empty=False)), default=",".join(SECTIONS), help=f"comma list of {SECTIONS}")
+    p.add_argument("--batches", type=at.checked(at.int_list()), default="1,64,1024,8192")
+    p.add_argument("--steps", type=at.checked(at.int_list()), default="1000,250,50,20", help="control steps (1 ms) per batch size")
+    p.add_argument("--dtypes", type=at.checked(at.name_list(("float32", "float64"), allow_empty=False)), default="float32,float64")
+    p.add_argument("--repeats", type=at.positive_int, default=5, help="timed warm runs per figure (median)")
+    p.add_argument("--budget", type=at.finite_positive_float, default=15.0, help="seconds of timed runs per figure (fewer repeats if longer)")
+    p.add_argument("--grad-horizons", type=at.checked(at.int_list()), default="1000,4000,16000", help="control steps")
+    p.add_argument("--grad-remat", type=at.checked(at.name_list(("none", "step", "segment"), allow_empty=False)), default="none,step,segment")
+    p.add_argument("--grad-batch", type=at.positive_int, default=8, help="rollouts in the loss (the tuning CLI's default)")
+    p.add_argument("--grad-dtype", default="float32", choices=["float32", "float64"])
     p.add_argument("--grad-xla-flags", default="--xla_cpu_use_fusion_emitters=false",
                    help="XLA_FLAGS of the gradient workers (with XLA's defaults the backward pass of the "
                         "closed loop takes ~5x longer to compile; pass '' to measure that)")
     p.add_argument("--xla-flags", default="", help="XLA_FLAGS of every other worker (default: XLA's defaults)")
-    p.add_argument("--mujoco-batches", default="1,64,1024")
-    p.add_argument("--mujoco-steps", default="1000,250,50")
-    p.add_argument("--pinocchio-states", type=int, default=2000)
-    p.add_argument("--scipy-horizon", type=float, default=0.5, help="simulated seconds per SciPy rollout")
-    p.add_argument("--timeout", type=float, default=480.0, help="seconds per worker process")
-    p.add_argument("--row-timeout", type=float, default=150.0,
+    p.add_argument("--mujoco-batches", type=at.checked(at.int_list()), default="1,64,1024")
+    p.add_argument("--mujoco-steps", type=at.checked(at.int_list()), default="1000,250,50")
+    p.add_argument("--pinocchio-states", type=at.positive_int, default=2000)
+    p.add_argument("--scipy-horizon", type=at.finite_positive_float, default=0.5, help="simulated seconds per SciPy rollout")
+    p.add_argument("--timeout", type=at.finite_positive_float, default=480.0, help="seconds per worker process")
+    p.add_argument("--row-timeout", type=at.finite_positive_float, default=150.0,
                    help="seconds without progress after which a throughput row counts as hung")
     p.add_argument("--quick", action="store_true", help="small sizes everywhere (smoke test)")
-    p.add_argument("--out", default=os.path.join("results", "benchmark"))
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "benchmark"))
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     return p
 

@@ -45,6 +45,7 @@ import sys
 import time
 
 from experiments.benchmarks import harness
+from tuning import argtypes as at  # issue #16: argparse validators
 
 ROBOTS = ("ups_pu", "rrc")
 MODULE = "experiments.benchmarks.dynamics"
@@ -52,21 +53,21 @@ MODULE = "experiments.benchmarks.dynamics"
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"python -m {MODULE}", description=__doc__.split("\n")[0])
-    p.add_argument("--robots", default=",".join(ROBOTS), help=f"comma list of {ROBOTS}")
-    p.add_argument("--batches", default="1,64,1024,8192", help="vmap batch sizes")
-    p.add_argument("--dtypes", default="float32,float64")
-    p.add_argument("--repeats", type=int, default=30, help="timed calls per point (median)")
-    p.add_argument("--single-calls", type=int, default=2000, help="timed single dispatches (median)")
-    p.add_argument("--loop", type=int, default=1000, help="evaluations inside one compiled fori_loop")
+    p.add_argument("--robots", type=at.checked(at.name_list(ROBOTS, allow_empty=False)), default=",".join(ROBOTS), help=f"comma list of {ROBOTS}")
+    p.add_argument("--batches", type=at.checked(at.int_list()), default="1,64,1024,8192", help="vmap batch sizes")
+    p.add_argument("--dtypes", type=at.checked(at.name_list(("float32", "float64"), allow_empty=False)), default="float32,float64")
+    p.add_argument("--repeats", type=at.positive_int, default=30, help="timed calls per point (median)")
+    p.add_argument("--single-calls", type=at.positive_int, default=2000, help="timed single dispatches (median)")
+    p.add_argument("--loop", type=at.positive_int, default=1000, help="evaluations inside one compiled fori_loop")
     p.add_argument("--no-pinv", action="store_true", help="rrc: skip the generic SVD-pinv variant")
-    p.add_argument("--pinv-max-batch", type=int, default=1024,
+    p.add_argument("--pinv-max-batch", type=at.positive_int, default=1024,
                    help="largest vmap batch for the SVD-pinv variant (its 8192 batch hung intermittently on CPU)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=at.non_negative_int, default=0)
     p.add_argument("--multi-thread-eigen", action="store_true",
                    help="keep XLA's multi-threaded Eigen pool (default off: it intermittently hung the batched"
                         " SVD runs on the shared 2-core host)")
-    p.add_argument("--timeout", type=float, default=900.0, help="seconds per worker process")
-    p.add_argument("--out", default=os.path.join("results", "bench_dynamics"))
+    p.add_argument("--timeout", type=at.finite_positive_float, default=900.0, help="seconds per worker process")
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "bench_dynamics"))
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     return p
 

@@ -24,17 +24,24 @@ import subprocess
 import sys
 import time
 
+from tuning import argtypes as at  # issue #16: argparse validators
+
+
+def _device_counts(text: str) -> str:
+    """argparse type of --devices: 'native' or comma-separated counts >= 1."""
+    return text if text == "native" else at.checked(at.int_list())(text)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m experiments.benchmarks.monte_carlo", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default="ups_pu", choices=["ups_pu", "rrc", "linear"])
     p.add_argument("--controller", default=None, help="registry name (default hclsmc_observer; rrc: nn_tsmc; linear: ctc)")
-    p.add_argument("--horizon", type=float, default=1.0, help="simulated seconds per sample")
-    p.add_argument("--chunks", default="8,32,128", help="chunk sizes")
-    p.add_argument("--devices", default="1,2,4", help="forced host device counts, or 'native'")
-    p.add_argument("--repeats", type=int, default=2, help="timed chunks per point (after one warm-up chunk)")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=1.0, help="simulated seconds per sample")
+    p.add_argument("--chunks", type=at.checked(at.int_list()), default="8,32,128", help="chunk sizes")
+    p.add_argument("--devices", type=_device_counts, default="1,2,4", help="forced host device counts, or 'native'")
+    p.add_argument("--repeats", type=at.positive_int, default=2, help="timed chunks per point (after one warm-up chunk)")
     p.add_argument("--float32", action="store_true")
-    p.add_argument("--out", default=os.path.join("results", "bench_monte_carlo"))
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "bench_monte_carlo"))
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     return p
 

@@ -23,6 +23,7 @@ from jaxrobot.control import registry
 from jaxrobot.robots.rrc import scenario_r
 from jaxrobot.sim import check_simulation, simulate
 from tuning.transforms import gains_to_json as _gains_dict
+from tuning import argtypes as at  # issue #16: argparse validators
 
 
 class Config:
@@ -251,14 +252,15 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m experiments.rrc_nn_tsmc",
                                 description="seed 001's NN-TSMC simulation on scenario R (3-RRC)")
     p.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
-    p.add_argument("--horizon", type=float, default=5.0, help="simulated time [s] (scenario R: 5)")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
-    p.add_argument("--substeps", type=int, default=1, help="RK4 steps per control period")
-    p.add_argument("--sign-eps", type=float, default=SIGN_EPS, help="ε of tanh(s/ε) in the non-exact runs")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=5.0, help="simulated time [s] (scenario R: 5)")
+    p.add_argument("--dt", type=at.finite_positive_float, default=1e-3, help="control period [s]")
+    p.add_argument("--substeps", type=at.positive_int, default=1, help="RK4 steps per control period")
+    p.add_argument("--sign-eps", type=at.finite_positive_float, default=SIGN_EPS, help="ε of tanh(s/ε) in the non-exact runs")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--out", default=os.path.join("results", "rrc_nn_tsmc"))
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "rrc_nn_tsmc"))
     p.add_argument("--docs", action="store_true", help=f"also write the table into {tables.DOCS}")
     args = p.parse_args(argv)
+    at.check_horizon(p, args.horizon, args.dt)
     jax.config.update("jax_enable_x64", True)
     log = lambda s: print(s, flush=True)
     log(f"scenario R, {args.horizon:g} s, configurations: {', '.join(args.configs)}")

@@ -27,6 +27,7 @@ from jaxrobot.robots import ups_pu
 from jaxrobot.robots.ups_pu import scenario_u
 from jaxrobot.sim import check_simulation, simulate
 from tuning.transforms import gains_to_json as _gains_dict
+from tuning import argtypes as at  # issue #16: argparse validators
 
 
 # --------------------------------------------------------------------------
@@ -207,16 +208,17 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m experiments.ups_pu_comparison",
                                 description="seed 000's controller comparison on scenario U (3UPS/PU)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS))
-    p.add_argument("--horizon", type=float, default=4.0, help="simulated time [s] (scenario U: 4)")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
-    p.add_argument("--substeps", type=int, default=1, help="RK4 steps per control period")
-    p.add_argument("--noise-y", type=float, nargs=3, default=list(DEFAULT_NOISE_Y), metavar=("Z", "ALPHA", "BETA"),
+    p.add_argument("--horizon", type=at.finite_positive_float, default=4.0, help="simulated time [s] (scenario U: 4)")
+    p.add_argument("--dt", type=at.finite_positive_float, default=1e-3, help="control period [s]")
+    p.add_argument("--substeps", type=at.positive_int, default=1, help="RK4 steps per control period")
+    p.add_argument("--noise-y", type=at.non_negative_float, nargs=3, default=list(DEFAULT_NOISE_Y), metavar=("Z", "ALPHA", "BETA"),
                    help="std of the position measurement noise [m rad rad]; rates by backward difference")
     p.add_argument("--no-noise", action="store_true", help="skip the run with measurement noise")
-    p.add_argument("--noise-seed", type=int, default=0)
-    p.add_argument("--out", default=os.path.join("results", "ups_pu_comparison"))
+    p.add_argument("--noise-seed", type=at.non_negative_int, default=0)
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "ups_pu_comparison"))
     p.add_argument("--docs", action="store_true", help=f"also write the tables into {tables.DOCS}")
     args = p.parse_args(argv)
+    at.check_horizon(p, args.horizon, args.dt)
     jax.config.update("jax_enable_x64", True)
     log = lambda s: print(s, flush=True)
     log(f"scenario U, {args.horizon:g} s, controllers: {', '.join(args.controllers)}")
