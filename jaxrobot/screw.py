@@ -43,8 +43,6 @@ def hat(w: Array) -> Array:
     )
 
 
-skew = hat
-
 
 def vee(W: Array) -> Array:
     """Inverse of :func:`hat` (…, 3, 3) -> (…, 3); uses the skew part of W."""

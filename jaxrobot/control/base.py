@@ -103,11 +103,6 @@ def sign(x: Array, eps: float | None = None) -> Array:
     return jnp.tanh(x / eps)
 
 
-def as_gain(x, n: int = 3, dtype=None) -> Array:
-    """Broadcast a scalar or length-n gain to a float array of shape (n,)."""
-    return jnp.broadcast_to(jnp.asarray(x, dtype=dtype if dtype else float), (n,))
-
-
 def check_positive(gains: Any, names: tuple[str, ...] | None = None, shape: tuple | None = None) -> None:
     """Raise ``ValueError`` naming the first gain that is not finite and > 0.
 
@@ -123,14 +118,6 @@ def check_positive(gains: Any, names: tuple[str, ...] | None = None, shape: tupl
             raise ValueError(f"gain {name!r} must be finite, got {value}")
         if np.any(value <= 0):
             raise ValueError(f"gain {name!r} must be positive, got {value}")
-
-
-def check_shapes(gains: Any, shapes: dict[str, tuple]) -> None:
-    """Raise ``ValueError`` naming a gain whose shape is not the required one."""
-    for name, shape in shapes.items():
-        got = np.shape(getattr(gains, name))
-        if got != tuple(shape):
-            raise ValueError(f"gain {name!r} must have shape {tuple(shape)}, got {got}")
 
 
 def check_vector_gains(gains: Any) -> None:

@@ -103,23 +103,3 @@ def fit_least_squares(net: RBF, X: Array, Y: Array, ridge: float = 0.0) -> RBF:
     W, *_ = jnp.linalg.lstsq(A, rhs)
     return net._replace(W=W)
 
-
-def check_rbf(net: RBF, n_in: int | None = None, n_out: int | None = None, what: str = "RBF") -> None:
-    """Raise ``ValueError`` for inconsistent shapes, non-finite values or widths <= 0."""
-    c, b, W = (np.asarray(a) for a in net)
-    if c.ndim != 2:
-        raise ValueError(f"{what} centres must be (n_c, n_in), got shape {c.shape}")
-    n_c = c.shape[0]
-    if b.shape != (n_c,):
-        raise ValueError(f"{what} widths must have shape ({n_c},), got {b.shape}")
-    if W.ndim != 2 or W.shape[0] != n_c:
-        raise ValueError(f"{what} weights must be ({n_c}, n_out), got {W.shape}")
-    if n_in is not None and c.shape[1] != n_in:
-        raise ValueError(f"{what} centres must have {n_in} inputs, got {c.shape[1]}")
-    if n_out is not None and W.shape[1] != n_out:
-        raise ValueError(f"{what} weights must have {n_out} outputs, got {W.shape[1]}")
-    for name, a in (("centres", c), ("widths", b), ("weights", W)):
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{what} {name} must be finite")
-    if np.any(b <= 0):
-        raise ValueError(f"{what} widths must be positive, got min {b.min()}")

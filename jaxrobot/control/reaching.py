@@ -22,23 +22,13 @@ arrays of any shape; gains broadcast against ``s``.
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax.numpy as jnp
 
 from jaxrobot.control.base import abs_pow, sign
 
 Array = Any
-
-
-class HyperbolicGains(NamedTuple):
-    """Gains of the double hyperbolic law; each (n,) or scalar, all > 0."""
-
-    k1: Array  # near-surface magnitude (R saturates at k1 from this term)
-    alpha: Array  # near-surface slope factor, R'(0) = k1·alpha
-    k2: Array  # far-field magnitude
-    beta: Array  # far-field growth rate of sinh
-    p: Array  # power of |s| in the far-field term, p > 0
 
 
 def double_hyperbolic(s: Array, k1: Array, alpha: Array, k2: Array, beta: Array, p: Array) -> Array:
@@ -49,11 +39,6 @@ def double_hyperbolic(s: Array, k1: Array, alpha: Array, k2: Array, beta: Array,
     far-field term and its s-derivative vanish there, giving ``R'(0) = k1 α``.
     """
     return k1 * jnp.tanh(alpha * s) + k2 * abs_pow(s, p) * jnp.sinh(beta * s)
-
-
-def hyperbolic(s: Array, gains: HyperbolicGains) -> Array:
-    """:func:`double_hyperbolic` with a :class:`HyperbolicGains` tuple."""
-    return double_hyperbolic(s, gains.k1, gains.alpha, gains.k2, gains.beta, gains.p)
 
 
 def constant_rate(s: Array, k: Array, eps: float | None = None) -> Array:
