@@ -1,23 +1,31 @@
 """Controller protocol and the small numerical helpers every law shares.
 
-A controller is a pair of pure functions, in the style of
-``optax.GradientTransformation``::
+A controller is a triple of pure functions, in the style of
+``optax.GradientTransformation`` (a NamedTuple of functions; the gains and
+the state are pytrees passed in and out, never hidden)::
 
-    state       = controller.init(gains, obs, model_fn)
+    controller.validate(gains)                       # outside jit: ValueError naming a bad gain
+    state          = controller.init(gains, obs0, model_fn)
     u, state, info = controller.step(gains, state, obs, model_fn, dt)
 
-``gains`` is a NamedTuple of arrays (so ``jax.grad`` and optax see them),
-``obs`` an :class:`Observation`, ``model_fn(y, yd) -> ControlModel`` the
-*nominal* model (a controller never sees the true plant or disturbance), ``dt``
-the control period (a Python float). ``info`` is a dict of arrays with the same
-keys and shapes at every step; the simulator records it (``"s"`` the sliding
-variable, ``"F"`` the generalized force, ``"d_hat"`` an observer estimate, ...).
-``validate(gains)`` raises ``ValueError`` naming a bad gain; it needs concrete
-values, so call it outside ``jit``.
+Shapes (n controlled coordinates, n_u = n inputs): ``obs.y``, ``obs.yd`` and
+the reference are (n,), ``u`` is (n_u,). ``model_fn(y, yd) -> ControlModel``
+is the *nominal* model ``M(y) ÿ + h(y, ẏ) = B(y) u`` (a controller never sees
+the true plant or the disturbance). Every law here computes a generalized
+force ``F`` in the controlled coordinates and realises it as ``u = B⁻¹ F``.
+
+``info`` (:class:`ControlInfo`) is a dict of arrays with the same keys and
+shapes at every step; the simulator stacks it along time (``traj.info["s"]``
+is (N, n)). A dict, not a NamedTuple, so that consumers can test for optional
+keys (``"k_hat" in traj.info``).
+
+Each factory (``ctc()``, ``hclsmc()``, ...) takes static options (Python
+values: ``sign_eps``, ``observer``, ...) and returns a :class:`Controller`;
+its docstring gives the law and the meaning and unit of each gain.
 """
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol, TypedDict
 
 import jax.numpy as jnp
 import numpy as np
@@ -45,10 +53,102 @@ class Observation(NamedTuple):
     saturated: Any = None  # (n_u,) bool: the drive limited the last demand (limit or slew): anti-windup
 
 
+ModelFn = Callable[[Array, Array], Any]  # (y, ẏ) -> jaxrobot.plant.ControlModel, the nominal model
+
+
+class ControlInfo(TypedDict):
+    """What every controller reports at each step (a dict; each entry (n,)).
+
+    s: the law's sliding variable (or, for CTC / PD+FF, the PD surface of its
+      docstring), in the units of ẏ (e.g. m/s, rad/s) — NN-TSMC's terminal
+      surface is in the units of y.
+    F: the generalized force the law demands, ``F = B u`` [N, N·m in the
+      controlled coordinates].
+    d_hat: the law's estimate of the unmodelled generalized force (observer,
+      RBF network), zeros if it has none [units of F].
+    """
+
+    s: Array
+    F: Array
+    d_hat: Array
+
+
+def control_info(s: Array, F: Array, d_hat: Array | None = None, **extra: Array) -> dict:
+    """A :class:`ControlInfo` (``d_hat`` zeros if None), plus a law's own extra entries."""
+    return dict(s=s, F=F, d_hat=jnp.zeros_like(F) if d_hat is None else d_hat, **extra)
+
+
+class ControllerInitFn(Protocol):
+    def __call__(self, gains: Any, obs: Observation, model_fn: ModelFn) -> Any:
+        """The controller state at the first control instant.
+
+        Args:
+          gains: the gain NamedTuple (arrays; traced under ``jit``/``grad``).
+          obs: the first :class:`Observation` (``t = 0``).
+          model_fn: the nominal model ``(y, ẏ) -> ControlModel``.
+
+        Returns:
+          The initial state: a pytree (``()`` for a memoryless law) with the
+          structure, shapes and dtypes of every later state (it is the carry of
+          the simulator's ``lax.scan``). May raise ``ValueError`` at trace time
+          when the gains do not match ``obs.y``'s length.
+        """
+
+
+class ControllerStepFn(Protocol):
+    def __call__(self, gains: Any, state: Any, obs: Observation, model_fn: ModelFn,
+                 dt: float) -> tuple[Array, Any, dict]:
+        """One control instant: the input held over ``[t, t + dt)`` and the next state.
+
+        Args:
+          gains: the gain NamedTuple.
+          state: the state returned by ``init`` or by the previous ``step``.
+          obs: the :class:`Observation` at this instant (measured ``y``, ``ẏ``,
+            the reference, and — inside the simulator — the input the drive
+            applied over the last period).
+          model_fn: the nominal model ``(y, ẏ) -> ControlModel``.
+          dt: the control period [s], a static Python float.
+
+        Returns:
+          ``(u, new_state, info)``: the demanded input ``u`` (n_u,) in the
+          actuators' units, the new state (same structure as ``state``) and a
+          :class:`ControlInfo` dict (same keys and shapes at every step).
+        """
+
+
+class ValidateFn(Protocol):
+    def __call__(self, gains: Any) -> None:
+        """Check concrete gains; call outside ``jit``.
+
+        Args:
+          gains: the gain NamedTuple, with concrete (numpy or jax) values.
+
+        Raises:
+          ValueError: naming the first gain that is non-finite, out of range or
+            mis-shaped.
+        """
+
+
+def _no_validation(gains: Any) -> None:
+    del gains
+
+
 class Controller(NamedTuple):
-    init: Callable[..., Any]
-    step: Callable[..., tuple[Array, Any, dict]]
-    validate: Callable[[Any], None] = lambda gains: None
+    """A controller: pure functions over gain and state pytrees (optax style).
+
+    Attributes:
+      init: :class:`ControllerInitFn` ``(gains, obs, model_fn) -> state``, the
+        state at the first control instant.
+      step: :class:`ControllerStepFn` ``(gains, state, obs, model_fn, dt) ->
+        (u, new_state, info)``, one control instant.
+      validate: :class:`ValidateFn` ``(gains) -> None``, raises ``ValueError``
+        naming a bad gain (needs concrete values: call it outside ``jit``); the
+        default accepts everything.
+    """
+
+    init: ControllerInitFn
+    step: ControllerStepFn
+    validate: ValidateFn = _no_validation
 
 
 def integration_gate(obs: Observation, dtype=float) -> Array:
