@@ -8,11 +8,7 @@ residual ``δ = M⁻¹ d`` leaves the steady error ``δ / K_p`` (no integral
 action, as in the seed's baseline). ``"s"`` in ``info`` is ``ė + K_d/2 · e``
 (a PD "surface" with the critically damped slope, for the phase-plane
 metrics); ``"d_hat"`` is zero. No ``sign`` appears; ``sign_eps`` is unused.
-Default gains for scenario U: ω = (34, 58, 58) rad/s for (z, α, β), the
-largest that keeps the peak leg force at ≈ 120 N (it grows like ω² from the
-initial error; (40, 60) gives 142 N); stable-stage max |e| ≈ (1.5, 1.2, 1.3)e-3,
-limited by ``δ/ω²`` (lumped δ ≈ 1 m/s² in z from the 10 % gravity mismatch).
-Tuning protocol shared by all controllers: docs/default_gains.md.
+Default gains and how they were chosen: ``docs/default_gains.md``.
 """
 from __future__ import annotations
 
@@ -21,7 +17,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from jaxrobot import linalg
-from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
+from jaxrobot.control.base import ControlInfo, Controller, check_gain_length, check_vector_gains
 
 Array = Any
 
@@ -37,6 +33,19 @@ def validate(gains: CTCGains) -> None:
 
 
 def ctc(sign_eps: float | None = None) -> Controller:
+    """Computed torque ``F = M(y) (ÿ_d − K_d ė − K_p e) + h(y, ẏ)``, ``u = B(y)⁻¹ F``.
+
+    Gains (:class:`CTCGains`, each (n,), finite and > 0), per controlled coordinate:
+      kp: ``K_p = ω²``, stiffness of the error dynamics ``ë + K_d ė + K_p e = 0`` [1/s²].
+      kd: ``K_d = 2ζω``, its damping [1/s] (``registry.ctc_design(ω)``: ζ = 1).
+
+    Args:
+      sign_eps: accepted for a uniform factory signature; no ``sign`` appears.
+
+    Returns:
+      A stateless :class:`Controller` (state ``()``); info: ``s = ė + K_d/2 · e``,
+      ``F``, ``d_hat = 0``.
+    """
     del sign_eps
 
     def init(gains, obs, model_fn):
@@ -51,6 +60,6 @@ def ctc(sign_eps: float | None = None) -> Controller:
         e, ed = obs.y - ref.y, obs.yd - ref.yd
         F = model.M @ (ref.ydd - gains.kd * ed - gains.kp * e) + model.h
         u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
-        return u, state, {"s": ed + 0.5 * gains.kd * e, "F": F, "d_hat": jnp.zeros_like(e)}
+        return u, state, ControlInfo(s=ed + 0.5 * gains.kd * e, F=F, d_hat=jnp.zeros_like(e))
 
     return Controller(init=init, step=step, validate=validate)

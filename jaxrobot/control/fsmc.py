@@ -27,13 +27,7 @@ inputs and K_f, φ_s, φ_d. No ``sign`` appears; ``sign_eps`` is unused.
 keep ``φ_d`` larger than ``K_f`` (a sampled-data limit, not a gain sign, so
 :func:`validate` does not enforce it).
 
-Default gains for scenario U: λ = (100, 200, 200) /s, K_f = (20, 80, 80),
-a = K_f/φ_s = 200 /s, b = K_f/φ_d = 0.2. In the linear region the error is
-≈ δ/(a λ), so both rates sit at the shared 0.2/dt cap; K_f sets only the
-reaching speed (10 → 20 (z) halved the time to 1e-3, peak force 94 N);
-b = 0.05 vs 0.2 made no difference. Measured: stable-stage max |e| ≈
-(0.9, 1.0, 1.1)e-4, max |s| ≈ 0.02 on the stable stage.
-Tuning protocol shared by all controllers: docs/default_gains.md.
+Default gains and how they were chosen: ``docs/default_gains.md``.
 """
 from __future__ import annotations
 
@@ -43,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrobot import linalg
-from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
+from jaxrobot.control.base import ControlInfo, Controller, check_gain_length, check_vector_gains
 
 Array = Any
 
@@ -83,6 +77,22 @@ def fuzzy_output(x1: Array, x2: Array) -> Array:
 
 
 def fsmc(sign_eps: float | None = None) -> Controller:
+    """Fuzzy SMC ``F = M (ÿ_d − λ ė − K_f Φ(s/φ_s, ṡ/φ_d)) + h`` on ``s = ė + λ e``, ``u = B⁻¹ F``.
+
+    Gains (:class:`FSMCGains`, each (n,), finite and > 0), per controlled coordinate
+    (units for a coordinate in m; read rad for an angle):
+      lam: surface slope λ [1/s].
+      K_f: fuzzy output scale, the largest corrective acceleration [m/s²].
+      phi_s: normalisation of s, the boundary-layer width [m/s].
+      phi_d: normalisation of ṡ [m/s²]. In the linear region ``u_f = a s + b ṡ`` with
+        ``a = K_f/φ_s`` [1/s] and ``b = K_f/φ_d`` [-] (``registry.fsmc_design``; keep b < 1).
+
+    Args:
+      sign_eps: accepted for a uniform factory signature; no ``sign`` appears.
+
+    Returns:
+      A :class:`Controller` with state :class:`FSMCState`; info: ``s``, ``F``, ``d_hat = 0``.
+    """
     del sign_eps
 
     def init(gains, obs, model_fn):
@@ -100,6 +110,6 @@ def fsmc(sign_eps: float | None = None) -> Controller:
         F = model.M @ (ref.ydd - gains.lam * ed - u_f) + model.h
         u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         new_state = FSMCState(s_prev=s, active=jnp.ones_like(state.active))
-        return u, new_state, {"s": s, "F": F, "d_hat": jnp.zeros_like(e)}
+        return u, new_state, ControlInfo(s=s, F=F, d_hat=jnp.zeros_like(e))
 
     return Controller(init=init, step=step, validate=validate)

@@ -21,19 +21,9 @@ integrates the applied input (``Observation.u_applied``). (So
 the seed). No ``sign`` appears in this law, so ``sign_eps`` is accepted for a
 uniform factory signature and has no effect.
 
-Default gains for scenario U (``registry.default_gains("hclsmc", "ups_pu")``):
-double surface pole ω = (30, 50, 50) rad/s for (z, α, β) — as for CTC the peak
-leg force (≈ 120 N budget) grows like ω² from the initial error; reaching slope
-k1·α = 200 /s (the 0.2/dt cap; 40 → 100 → 200 cut the stable error 4×);
-k1 = (4, 30, 30) above the lumped disturbance (≈ 1 m/s², 3–6 rad/s²);
-k2 = 1, β = 0.5, p = 1 (k2 = 5, β = 1 sped up reaching but raised the peak
-force to 546 N, because sinh grows fast at the initial |s| ≈ 2–4). Observer:
-L = 200 /s (50 → 200 cut the error 4×), c = k1o αo = 800 = 4L, k1o = (5, 20, 20);
-c = 1600 changed nothing. Measured on scenario U (stable-stage max |e|):
-≈ (1.9, 4.4, 4.3)e-5 without, (0.5, 1.3, 1.3)e-6 with the observer, peak leg
-force 121 N. Because sinh grows fast, keep ``R(s)/s · dt`` well below 1 over the
-range of |s| a run visits (the explicit sampled loop diverges otherwise).
-Tuning protocol shared by all controllers: docs/default_gains.md.
+Design rule (numerics): because sinh grows fast, keep ``R(s)/s · dt`` well
+below 1 over the range of |s| a run visits (the explicit sampled loop diverges
+otherwise). Default gains and how they were chosen: ``docs/default_gains.md``.
 """
 from __future__ import annotations
 
@@ -44,7 +34,7 @@ import numpy as np
 
 from jaxrobot import linalg
 from jaxrobot.control import observer as obs_lib
-from jaxrobot.control.base import Controller, check_positive, integration_gate
+from jaxrobot.control.base import ControlInfo, Controller, check_positive, integration_gate
 from jaxrobot.control.reaching import double_hyperbolic
 
 Array = Any
@@ -115,10 +105,30 @@ def _check_length(gains, n: int) -> None:
 
 
 def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_substeps: int = 4) -> Controller:
-    """HCLSMC; ``observer=True`` expects :class:`HCLSMCObserverGains`, else :class:`HCLSMCGains`.
+    """HCLSMC ``F = M (ÿ_d − Λ1 ė − Λ2 e − R(s)) + h − d̂`` on ``s = ė + Λ1 e + Λ2 ∫e``, ``u = B⁻¹ F``.
 
-    ``observer_substeps`` (static): Euler sub-steps of the observer per control period.
-    ``sign_eps`` is unused (the law has no ``sign``).
+    Gains (:class:`HCLSMCGains`; each (n,) except the scalar ``p``; finite and > 0),
+    per controlled coordinate (units for a coordinate in m, so s in m/s; read rad
+    for an angle). ``registry.hclsmc_design(ω, ρ, k1)`` sets them from a double
+    surface pole ω and the reaching slope ρ = k1·α:
+      lam1: Λ1 = 2ω [1/s].            lam2: Λ2 = ω² [1/s²].
+      k1: near-surface magnitude of R, its saturation level [m/s²].
+      alpha: near-surface slope factor, ``R'(0) = k1 α`` [s/m].
+      k2: far-field magnitude [(m/s²)/(m/s)^p].
+      beta: far-field growth rate of sinh [s/m].
+      p: power of |s| in the far-field term [-].
+    With ``observer=True`` the gains are :class:`HCLSMCObserverGains`: the above
+    followed by the observer's ``L, k1o, alpha_o, k2o, beta_o, p_o``
+    (:class:`observer.ObserverGains`, same units with ε = z1 − ẏ in place of s;
+    L [1/s] is the estimate bandwidth).
+
+    Args:
+      observer: add the HCL sliding-mode disturbance observer (``d̂ = M z2``).
+      sign_eps: accepted for a uniform factory signature; the law has no ``sign``.
+      observer_substeps: Euler sub-steps of the observer per control period (static, ≥ 1).
+
+    Returns:
+      A :class:`Controller` with state :class:`HCLSMCState`; info: ``s``, ``F``, ``d_hat``.
     """
     del sign_eps
     n_sub = int(observer_substeps)
@@ -148,6 +158,6 @@ def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_subst
         new_obs = obs_lib.record(ostate, model.M, model.h, F, obs.yd, model.B) if observer else ()
         gate = integration_gate(obs, e.dtype)
         new_state = HCLSMCState(integral=state.integral + (gate * dt) * e, obs=new_obs)
-        return u, new_state, {"s": s, "F": F, "d_hat": d_hat}
+        return u, new_state, ControlInfo(s=s, F=F, d_hat=d_hat)
 
     return Controller(init=init, step=step, validate=validate)

@@ -37,14 +37,10 @@ With ``x = (e, ė)`` the same force is ``f(y_d(t) + e, ẏ_d(t) + ė)``: once th
 errors are small ``φ(e, ė) ≈ φ(0, 0)`` is constant, the network degenerates to
 one time-varying bias per output, ``W*`` becomes time varying and the
 adaptation has to re-learn the force as fast as the reference moves.
-Measured on scenario R (same gains, input scales 1 for (e, ė)): the (y, ẏ)
-network keeps improving from period to period (force-error RMS per second
-0.075 → 0.037 → 0.033 N·m at Γ_w = 1e5), the (e, ė) one is flat at 0.023 N·m
-from the second second on -- it works as a fast adaptive bias (a disturbance
-observer), not as a map, and over 5 s it is slightly *better* (0.042 vs 0.058
-N·m stable-stage RMS at the defaults). We keep (y, ẏ) for the structural
+We keep (y, ẏ) for this structural
 reason (constant W*, memory across periods, the seed's "approximation of the
-non-ideal force"); ``nn_tsmc(inputs="error")`` gives the alternative. Each
+non-ideal force"); ``nn_tsmc(inputs="error")`` gives the alternative (measured
+comparison: ``docs/default_gains.md``). Each
 input is divided by ``in_scale`` (a gain) before the network, so that one
 isotropic width means the same in every direction.
 
@@ -64,58 +60,14 @@ gradient at exactly 0 is the subgradient 0. The ratio ``r`` is a gain (array):
 ``p_t, q_t`` odd in Feng et al. only make ``ė^{p/q}`` real for ``ė < 0``, which
 the signed power does for any real ``r``.
 
-Tuning (:func:`default_gains`, 3-RRC scenario R: θ1 = (θ11, θ21, θ31),
-M_r ≈ 0.16 kg·m² (nearly diagonal), friction ``Tᵀ C`` ≈ 0.6 N·m RMS ≈ 4 rad/s²,
-controller model without friction, 1 kHz). Hand-tuned with batched
-(``vmap``) 5-s runs of a few dozen candidates per round, three rounds, guided
-by two rules read off the loop: inside the boundary layer ``|s| < ε`` of
+Design rules for the gains. Inside the boundary layer ``|s| < ε`` of
 ``tanh(s/ε)`` the pair (s, Ŵ) is a second-order loop with
-``ω ≈ (D/M) √(Γ_w |φ|²)`` and ``ζ ≈ (K̂/ε) M / (2 √(Γ_w |φ|²))``, D as above
-(|φ|² ≈ 3–5 along the path with the default 125 centres); outside it the
+``ω ≈ (D/M) √(Γ_w |φ|²)`` and ``ζ ≈ (K̂/ε) M / (2 √(Γ_w |φ|²))``; outside it the
 switching term saturates, nothing damps the loop and ``V`` is exchanged between
 ``s`` and ``W̃``, so a reaching phase that starts at ``s(0)`` drives force
-errors up to ≈ ``|s(0)| √Γ_w |φ|``.
-
-- ``ratio`` r = 21/19 ≈ 1.105 (p_t, q_t odd): D ∝ |ė|^(r−1) must not vanish in
-  the stable stage, where ė ≈ 1e-4..1e-2 rad/s. With r = 5/3 the learning
-  stalls (stable-stage force error 0.3–0.8 N·m in every scan), r = 1.2 and
-  1.35 were 1.5× and 2.5× worse than 1.1; r = 1.05 was slightly better
-  (0.032 vs 0.043 N·m) but is nearly the linear surface r = 1.
-- ``gamma`` Γ = 10: Γ = 3–5 diverged or made the reaching burst worse
-  (s(0) = |ė(0)|^r/Γ with ė(0) = −θ̇1_d(0) ≈ 0.68 rad/s), Γ = 20 learned slower.
-- ``gamma_w`` Γ_w = 5e4: force-error RMS over the last second 0.16 / 0.08 /
-  0.033 N·m at 1e4 / 3e4 / 1e5, marginal at 3e5, divergent at 1e6; 5e4 keeps a
-  ≥ 6× margin.
-- ``sigma`` with σ Γ_w = 1 /s: σ Γ_w = 0.1 /s drifted (error 1.3 N·m),
-  10 /s biased the estimate (0.063), 100 /s (0.23).
-- ``k0`` K̂(0) = 4 rad/s² and ε = 1e-3 (``sign_eps``): ζ ≈ 0.7. A larger K̂
-  lets the switching term absorb a residual up to M K̂ (sliding stops the
-  learning); a smaller one leaves the reaching phase undamped.
-- ``gamma_k`` γ_K = 10: s̄ is tiny once learning works, K̂ grows < 1 % in 5 s
-  (the adaptive gain is nominal with these gains).
-- RBF: one centre at 0 per position input with ``in_scale`` 1 rad (|θ1| ≤
-  0.27 rad, factor ≥ 0.86), 5 per rate input over the rate amplitudes
-  (``in_scale`` 0.7, 0.45, 0.45 rad/s), width = 1 grid spacing. Width 1.5
-  learned better (0.012 N·m in the last second) but sat at the stability edge
-  (Γ_w = 2e5 diverged, a 0.9 mass model degraded it); a 3×3×3 position grid
-  (729 centres) diverged at the same Γ_w (Γ_w |φ|² is what counts).
-
-Measured with these defaults on scenario R (5 s, float64, stable stage
-t ≥ 2.5 s, ``max|e|`` per joint, force error ``f̂ − Tᵀ C``, TV = total
-variation of u per second)::
-
-    law (sign)            max|e| [rad]             f err RMS / max [N·m]  peak|u| (t>0.1 s) [N·m]  TV [N·m/s]
-    nn_tsmc (ε = 1e-3)    1.3e-4 1.5e-4 1.7e-4     0.058 / 0.39           33.8 (7.0)               5.1 2.2 3.0
-    nn_tsmc (exact)       8.0e-5 8.9e-5 9.8e-5     0.168 / 0.75           33.8 (7.7)               ≈ 1000
-    ntsmc K̂=8 (ε = 1e-3)  7.2e-4 6.5e-4 6.8e-4     0.634 (|f| RMS)        7.8                      4.7 2.2 2.9
-    ntsmc K̂=8 (exact)     3.0e-4 2.8e-4 2.8e-4     0.634                  7.8                      ≈ 1300
-    ctc ω = 20 rad/s      1.2e-2 1.1e-2 1.2e-2     0.616                  9.5                      4.9 2.5 2.8
-
-The seed reports angle and force errors "at the 1e-2 level": the angles are
-well below it, the force estimate reaches ≈ 9 % of the force's RMS (0.06 N·m),
-with its largest errors at the velocity reversals where the Coulomb term
-(v_s = 0.01 m/s) switches faster than a 5-per-axis grid resolves. The peak
-torque (34 N·m) is the reaching-phase learning burst of the first ≈ 20 ms.
+errors up to ≈ ``|s(0)| √Γ_w |φ|``. ``D ∝ |ė|^(r−1)`` must not vanish in the
+stable stage, which favours ``r`` close to 1. The 3-RRC defaults and how they
+were chosen: ``docs/default_gains.md``.
 """
 from __future__ import annotations
 
@@ -126,7 +78,7 @@ import numpy as np
 
 from jaxrobot import linalg
 from jaxrobot.control import rbf
-from jaxrobot.control.base import Controller, Observation, abs_pow, check_positive, integration_gate, safe_abs, sig_pow, sign
+from jaxrobot.control.base import ControlInfo, Controller, Observation, abs_pow, check_positive, integration_gate, safe_abs, sig_pow, sign
 from jaxrobot.plant import apply_input_matrix_inverse
 
 Array = Any
@@ -145,6 +97,13 @@ class NNTSMCGains(NamedTuple):
     widths: Array  # (n_c,) RBF widths in normalised input units
     in_scale: Array  # (2n,) input x = (y, ẏ) / in_scale (or (e, ė) / in_scale)
     w0: Optional[Array] = None  # (n_c, n) Ŵ(0) (make_gains gives zeros); None also means zeros
+
+
+class NNTSMCInfo(ControlInfo):
+    """:class:`base.ControlInfo` plus the adaptive quantities (a dict)."""
+
+    k_hat: Array  # (n,) K̂ used at this step [rad/s² for the 3-RRC]
+    w_norm: Array  # () Frobenius norm of Ŵ used at this step [N·m]
 
 
 class NNTSMCState(NamedTuple):
@@ -206,16 +165,34 @@ def nn_tsmc(
     adapt_gain: bool = True,
     inputs: str = "measured",
 ) -> Controller:
-    """NN-TSMC controller.
+    """NN-TSMC: ``F = M (ÿ_d − Γ r⁻¹ ė^[2−r] − K̂ sign(s)) + h − Ŵᵀφ(x)`` on ``s = e + Γ⁻¹ ė^[r]``.
+
+    Gains (:class:`NNTSMCGains`), units for a coordinate in rad and torques in
+    N·m (the 3-RRC; read m and N for a length):
+      gamma: Γ (n,) > 0, surface slope; ``s`` is in rad, so Γ is in [s^(−r)].
+      ratio: r = p_t/q_t, () or (n,), 1 < r < 2 [-].
+      gamma_w: Γ_w, () or (n,) > 0, rate of ``Ŵ' = Γ_w φ s̄ᵀ`` (Ŵ in N·m, φ
+        dimensionless, ``s̄ = M⁻¹ D s`` in rad·s/(kg·m²)).
+      sigma: σ () ≥ 0, σ-modification leak; ``σ Γ_w`` is the leak rate [1/s].
+      gamma_k: γ_K, () or (n,) > 0, rate of ``K̂' = γ_K |s̄|``.
+      k0: K̂(0) (n,) > 0, initial switching gain [rad/s²].
+      centres: (n_c, 2n) RBF centres, widths: (n_c,) > 0 RBF widths, both in
+        normalised input units (``x / in_scale``).
+      in_scale: (2n,) > 0, scale of each network input [rad, rad/s].
+      w0: Ŵ(0) (n_c, n) [N·m], or None for zeros.
+    ``make_gains`` builds them with a grid of centres.
 
     Args (static):
-      sign_eps: None for the exact ``sign(s)``; a float for ``tanh(s/ε)``.
+      sign_eps: None for the exact ``sign(s)``; a float ε for ``tanh(s/ε)``.
       use_network: False drops the RBF estimate (``f̂ = 0``, no weight update).
       adapt_gain: False keeps ``K̂ = K̂(0)``.
       inputs: ``"measured"`` (network input ``(y, ẏ)``, default) or ``"error"``
         (``(e, ė)``).
-    info per step: ``s`` (n,), ``F`` (n,), ``d_hat`` (n,) = f̂, ``k_hat`` (n,)
-    (the values used at this step), ``w_norm`` () = ``|Ŵ|_F``.
+
+    Returns:
+      A :class:`Controller` with state :class:`NNTSMCState` (Ŵ, K̂); info
+      (:class:`NNTSMCInfo`) per step: ``s`` (n,), ``F`` (n,), ``d_hat`` (n,) = f̂,
+      ``k_hat`` (n,) (the values used at this step), ``w_norm`` () = ``|Ŵ|_F``.
     """
     if inputs not in ("measured", "error"):
         raise ValueError(f"inputs must be 'measured' or 'error', got {inputs!r}")
@@ -252,7 +229,7 @@ def nn_tsmc(
         k_new = state.k_hat + gdt * gains.gamma_k * safe_abs(s_bar) if adapt_gain else state.k_hat
         ss = jnp.sum(state.W**2)
         w_norm = jnp.where(ss == 0, 0.0, jnp.sqrt(jnp.where(ss == 0, 1.0, ss)))
-        info = {"s": s, "F": F, "d_hat": f_hat, "k_hat": state.k_hat, "w_norm": w_norm}
+        info = NNTSMCInfo(s=s, F=F, d_hat=f_hat, k_hat=state.k_hat, w_norm=w_norm)
         return u, NNTSMCState(W=W_new, k_hat=k_new), info
 
     def validate(gains: NNTSMCGains) -> None:

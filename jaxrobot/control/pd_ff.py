@@ -11,11 +11,7 @@ the actuators that really exist there). ``"s"`` in ``info`` is
 ``ė + (2 K_p / K_d) e``, which is ``ė + ω e`` for the gains above;
 ``"d_hat"`` is zero. ``sign_eps`` is unused.
 
-Default gains for scenario U: the CTC bandwidths ω = (34, 58, 58) rad/s with
-m = 0.9·diag M(home) = (5.72, 0.0344, 0.0339) (what the designer's model
-says); peak leg force 119 N, stable-stage max |e| ≈ (1.5, 1.2, 1.3)e-3 — the same
-as CTC here because M(y) hardly changes over the workspace used.
-Tuning protocol shared by all controllers: docs/default_gains.md.
+Default gains and how they were chosen: ``docs/default_gains.md``.
 """
 from __future__ import annotations
 
@@ -24,7 +20,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from jaxrobot import linalg
-from jaxrobot.control.base import Controller, check_gain_length, check_vector_gains
+from jaxrobot.control.base import ControlInfo, Controller, check_gain_length, check_vector_gains
 
 Array = Any
 
@@ -40,6 +36,20 @@ def validate(gains: PDFFGains) -> None:
 
 
 def pd_ff(sign_eps: float | None = None) -> Controller:
+    """PD + feedforward ``F = M(y_d) ÿ_d + h(y_d, ẏ_d) − K_p e − K_d ė``, ``u = B(y)⁻¹ F``.
+
+    Gains (:class:`PDFFGains`, each (n,), finite and > 0), per controlled coordinate,
+    in generalized-force units (they carry the inertia ``m`` of the coordinate):
+      kp: ``K_p = m ω²`` [N/m or N·m/rad].
+      kd: ``K_d = 2 m ω`` [N·s/m or N·m·s/rad] (``registry.pd_ff_design(ω, m)``).
+
+    Args:
+      sign_eps: accepted for a uniform factory signature; no ``sign`` appears.
+
+    Returns:
+      A stateless :class:`Controller` (state ``()``); info: ``s = ė + (2K_p/K_d) e``,
+      ``F``, ``d_hat = 0``.
+    """
     del sign_eps
 
     def init(gains, obs, model_fn):
@@ -55,6 +65,6 @@ def pd_ff(sign_eps: float | None = None) -> Controller:
         e, ed = obs.y - ref.y, obs.yd - ref.yd
         F = model_ref.M @ ref.ydd + model_ref.h - gains.kp * e - gains.kd * ed
         u = linalg.solve(B, F)  # unrolled, no LAPACK call
-        return u, state, {"s": ed + 2.0 * gains.kp / gains.kd * e, "F": F, "d_hat": jnp.zeros_like(e)}
+        return u, state, ControlInfo(s=ed + 2.0 * gains.kp / gains.kd * e, F=F, d_hat=jnp.zeros_like(e))
 
     return Controller(init=init, step=step, validate=validate)

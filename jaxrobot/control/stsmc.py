@@ -17,14 +17,7 @@ drive limited the last demand (conditional-integration anti-windup,
 sampled-data accuracy ``s = O(dt²)``), or ``tanh(s/ε)`` for tuning by gradient;
 ``|s|^(1/2)`` uses the gradient-safe power.
 
-Default gains for scenario U: λ = (50, 100, 100) /s, C = (5, 40, 40) (the
-estimated |δ̇| of the lumped disturbance) → k_a = 1.5√C, k_b = 1.1 C. C = (2, 20)
-lost z; C = (20, 100) converged faster (0.37 s vs 0.63 s to 1e-3) but tripled the
-input's total variation; λ = 100–200 changed the error little (it is set by the
-sampling, s = O(dt²)). Measured: stable-stage max |e| ≈ (0.9, 4.5, 4.3)e-7,
-peak leg force 43 N, residual switching visible as 80 % of the energy of u̇
-above 50 Hz (total variation ≈ 2× the smooth laws').
-Tuning protocol shared by all controllers: docs/default_gains.md.
+Default gains and how they were chosen: ``docs/default_gains.md``.
 """
 from __future__ import annotations
 
@@ -33,7 +26,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from jaxrobot import linalg
-from jaxrobot.control.base import Controller, abs_pow, check_gain_length, check_vector_gains, integration_gate, sign
+from jaxrobot.control.base import ControlInfo, Controller, abs_pow, check_gain_length, check_vector_gains, integration_gate, sign
 
 Array = Any
 
@@ -54,6 +47,20 @@ def validate(gains: STSMCGains) -> None:
 
 
 def stsmc(sign_eps: float | None = None) -> Controller:
+    """Super-twisting SMC on ``s = ė + λ e``: ``v_st = −k_a |s|^(1/2) sign(s) + w``, ``ẇ = −k_b sign(s)``.
+
+    Gains (:class:`STSMCGains`, each (n,), finite and > 0), per controlled coordinate
+    (units for a coordinate in m; read rad for an angle):
+      lam: surface slope λ, the error's decay rate on ``s = 0`` [1/s].
+      k_a: proportional super-twisting gain [(m/s)^(1/2)/s] (``1.5 √C``).
+      k_b: integral super-twisting gain [m/s³] (``1.1 C``, C ≥ |δ̇|; ``registry.stsmc_design``).
+
+    Args:
+      sign_eps: None for the exact ``sign(s)`` (the paper's law), a float ε for ``tanh(s/ε)``.
+
+    Returns:
+      A :class:`Controller` with state :class:`STSMCState` (``w``); info: ``s``, ``F``, ``d_hat = 0``.
+    """
     def init(gains, obs, model_fn):
         del model_fn
         check_gain_length(gains, obs.y)
@@ -69,6 +76,6 @@ def stsmc(sign_eps: float | None = None) -> Controller:
         F = model.M @ (ref.ydd - gains.lam * ed + v) + model.h
         u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         new_state = STSMCState(w=state.w - (integration_gate(obs, s.dtype) * dt) * gains.k_b * sg)
-        return u, new_state, {"s": s, "F": F, "d_hat": jnp.zeros_like(e)}
+        return u, new_state, ControlInfo(s=s, F=F, d_hat=jnp.zeros_like(e))
 
     return Controller(init=init, step=step, validate=validate)
