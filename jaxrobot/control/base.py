@@ -73,11 +73,6 @@ class ControlInfo(TypedDict):
     d_hat: Array
 
 
-def control_info(s: Array, F: Array, d_hat: Array | None = None, **extra: Array) -> dict:
-    """A :class:`ControlInfo` (``d_hat`` zeros if None), plus a law's own extra entries."""
-    return dict(s=s, F=F, d_hat=jnp.zeros_like(F) if d_hat is None else d_hat, **extra)
-
-
 class ControllerInitFn(Protocol):
     def __call__(self, gains: Any, obs: Observation, model_fn: ModelFn) -> Any:
         """The controller state at the first control instant.
