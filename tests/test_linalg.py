@@ -1,0 +1,162 @@
+"""jaxrobot.linalg against numpy (random SPD / general matrices), gradients against
+central differences, structural zeros, and the absence of LAPACK custom calls in
+the jitted closed-loop steps of scenarios U and R."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from helpers import assert_close, central_difference
+from jaxrobot import linalg
+
+SIZES = st.integers(min_value=1, max_value=9)
+SEEDS = st.integers(min_value=0, max_value=2**31 - 1)
+
+
+def random_spd(n, rng, cond=1e3):
+    """SPD with eigenvalues spread log-uniformly over [1, cond], random orientation."""
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    return Q @ np.diag(np.logspace(0, np.log10(cond), n)) @ Q.T
+
+
+def random_general(n, rng):
+    """A well-conditioned non-symmetric matrix with a zero diagonal entry (forces pivoting)."""
+    A = rng.normal(size=(n, n)) + 2 * np.diag(rng.choice([-1, 1], n))
+    if n > 1:  # a zero first pivot, the first column kept regular below it
+        A[0, 0], A[1, 0] = 0.0, 3.0
+    return A
+
+
+# One compilation per size: every property test solves a batch of random matrices under vmap.
+_solve_spd = jax.jit(jax.vmap(linalg.solve_spd))
+_solve = jax.jit(jax.vmap(linalg.solve))
+_cholesky = jax.jit(jax.vmap(linalg.cholesky))
+BATCH = 16
+
+
+@settings(max_examples=12, deadline=None)
+@given(n=SIZES, k=st.sampled_from([None, 3]), seed=SEEDS)
+def test_solve_spd_matches_numpy(n, k, seed):
+    rng = np.random.default_rng(seed)
+    A = np.stack([random_spd(n, rng) for _ in range(BATCH)])
+    b = rng.normal(size=(BATCH, n) if k is None else (BATCH, n, k))
+    x = np.asarray(_solve_spd(A, b))
+    for Ai, bi, xi in zip(A, b, x):
+        # backward-stable solve: relative error ≤ c·cond·eps with cond = 1e3
+        np.testing.assert_allclose(xi, np.linalg.solve(Ai, bi), rtol=0, atol=1e-10 * np.max(np.abs(xi)))
+
+
+@settings(max_examples=12, deadline=None)
+@given(n=SIZES, seed=SEEDS)
+def test_solve_general_matches_numpy_with_pivoting(n, seed):
+    rng = np.random.default_rng(seed)
+    A = np.stack([random_general(n, rng) for _ in range(BATCH)])
+    b = rng.normal(size=(BATCH, n, 2))
+    x = np.asarray(_solve(A, b))
+    for Ai, bi, xi in zip(A, b, x):
+        ref = np.linalg.solve(Ai, bi)
+        np.testing.assert_allclose(xi, ref, rtol=0, atol=1e-11 * np.linalg.cond(Ai) * np.max(np.abs(ref)))
+
+
+@settings(max_examples=8, deadline=None)
+@given(n=SIZES, seed=SEEDS)
+def test_cholesky_matches_numpy(n, seed):
+    rng = np.random.default_rng(seed)
+    A = np.stack([random_spd(n, rng, cond=1e2) for _ in range(BATCH)])
+    L = np.asarray(_cholesky(A))
+    for Ai, Li in zip(A, L):
+        np.testing.assert_allclose(Li, np.linalg.cholesky(Ai), rtol=0, atol=1e-12 * np.max(Ai))
+
+
+def test_pivoting_picks_the_largest_entry():
+    # without pivoting the first step divides by 1e-14 and loses ~all digits
+    A = np.array([[1e-14, 1.0, 0.0], [1.0, 1.0, 2.0], [0.0, 3.0, 1.0]])
+    b = np.array([1.0, 2.0, 3.0])
+    ref = np.linalg.solve(A, b)
+    np.testing.assert_allclose(np.asarray(linalg.solve(A, b)), ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_gradients_match_central_differences(n):
+    rng = np.random.default_rng(n)
+    A, G, b = random_spd(n, rng, cond=10.0), random_general(n, rng), rng.normal(size=n)
+    w = rng.normal(size=n)
+
+    def f_spd(args):
+        X, v = args
+        S = 0.5 * (X + X.T)  # stay symmetric under the FD perturbations
+        return jnp.dot(w, linalg.solve_spd(S, v))
+
+    def f_gen(args):
+        X, v = args
+        return jnp.dot(w, linalg.solve(X, v))
+
+    for f, M in ((f_spd, A), (f_gen, G)):
+        grad = jax.grad(f)((jnp.asarray(M), jnp.asarray(b)))
+        fd = central_difference(jax.jit(f), (M, b), eps=1e-6)
+        assert_close(grad, fd, rtol=1e-6, atol=1e-8, what=f.__name__)
+        # forward mode agrees with reverse mode
+        t = (jnp.asarray(rng.normal(size=(n, n))), jnp.asarray(rng.normal(size=n)))
+        _, jvp = jax.jvp(f, ((jnp.asarray(M), jnp.asarray(b)),), (t,))
+        vjp = sum(jnp.vdot(g, ti) for g, ti in zip(grad, t))
+        np.testing.assert_allclose(float(jvp), float(vjp), rtol=1e-10)
+
+
+def test_structural_zeros_drop_out_of_the_trace():
+    """A block-diagonal SPD matrix given as entries costs only its blocks."""
+    rng = np.random.default_rng(1)
+    B1, B2 = random_spd(2, rng), random_spd(2, rng)
+
+    def dense(Ab):
+        return linalg.solve_spd(Ab[0], Ab[1])
+
+    def blocks(Ab):
+        A, b = Ab
+        rows = [[A[i, j] if (i < 2) == (j < 2) else 0.0 for j in range(4)] for i in range(4)]
+        return linalg.assemble(linalg.solve_spd_entries(rows, linalg.entries(b)))
+
+    A = np.zeros((4, 4))
+    A[:2, :2], A[2:, 2:] = B1, B2
+    b = rng.normal(size=4)
+    np.testing.assert_allclose(np.asarray(blocks((A, b))), np.linalg.solve(A, b), rtol=1e-12)
+    count = lambda f: sum(e.primitive.name == "mul" for e in jax.make_jaxpr(f)((A, b)).eqns)
+    assert count(blocks) < count(dense)
+
+
+# --------------------------------------------------------------------------
+# No LAPACK in the closed loop.
+
+
+def _closed_loop_hlo(robot, controller, grad):
+    from jaxrobot.scenarios import SamplerConfig
+    from tuning import problem as P
+
+    pr = P.named_problem(robot, controller, scenario_kwargs=dict(horizon=0.002))
+    batch = P.make_batch(pr, jax.random.PRNGKey(0), 2, SamplerConfig())
+
+    def loss(gains):
+        tr = P.rollout_batch(pr, gains, batch)
+        return jnp.sum(tr.error ** 2)
+
+    fn = jax.grad(loss) if grad else loss
+    return jax.jit(fn).lower(pr.base_gains).as_text()
+
+
+@pytest.mark.parametrize("robot,controller", [("ups_pu", "hclsmc_observer"), ("rrc", "nn_tsmc")])
+def test_closed_loop_step_has_no_lapack_custom_call(robot, controller):
+    # the gradient's module holds the forward loop and its transpose (a LAPACK solve
+    # in either would show up as a custom call); lowering only, no XLA compile
+    grad = True
+    text = _closed_loop_hlo(robot, controller, grad)
+    assert "while" in text  # the scan is there (the test looks at the real loop)
+    bad = [line.strip()[:160] for line in text.splitlines() if "custom_call" in line or "lapack" in line.lower()]
+    assert not bad, f"{robot}/{controller} (grad={grad}): LAPACK/custom calls in the closed loop: {bad[:3]}"
+
+
+def test_the_hlo_check_can_fail():
+    """The same check flags a batched jnp.linalg.solve (so the test above can fail)."""
+    f = jax.jit(jax.vmap(jnp.linalg.solve))
+    text = f.lower(jnp.eye(3)[None].repeat(2, 0), jnp.ones((2, 3))).as_text()
+    assert any("custom_call" in line for line in text.splitlines())
