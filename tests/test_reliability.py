@@ -406,7 +406,9 @@ def _tiny_state(value=1.0):
     import optax
     theta = {"kp": jnp.full((3,), value), "kd": jnp.full((3,), 2.0)}
     opt = optax.adam(1e-2)
-    return trainer.TrainState(theta, opt.init(theta), 3, [1.0, 0.5, 0.25], 0, theta, 0.25)
+    fields = dict(theta=theta, opt_state=opt.init(theta), step=3, history=[1.0, 0.5, 0.25], skipped=0,
+                  best_theta=theta, best_value=0.25)
+    return trainer.TrainState(**{f: fields.get(f, 0) for f in trainer.TrainState._fields})  # later counters: 0
 
 
 @settings(max_examples=60, **SETTINGS)
