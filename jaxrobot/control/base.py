@@ -224,6 +224,13 @@ def check_vector_gains(gains: Any) -> None:
     check_positive(gains, shape=shape)
 
 
+def stateless_init(gains: Any, obs: Observation, model_fn: ModelFn) -> tuple:
+    """``init`` of a memoryless law: checks the gains' length against ``obs.y`` (trace time); state ``()``."""
+    del model_fn
+    check_gain_length(gains, obs.y)
+    return ()
+
+
 def check_gain_length(gains: Any, y: Array) -> None:
     """At trace time: the per-coordinate gains must match the plant's n coordinates."""
     first = gains._fields[0]

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from jaxrobot import linalg
-from jaxrobot.control.base import ControlInfo, Controller, check_gain_length, check_vector_gains
+from jaxrobot.control.base import ControlInfo, Controller, check_vector_gains, stateless_init
 
 Array = Any
 
@@ -48,11 +48,6 @@ def ctc(sign_eps: float | None = None) -> Controller:
     """
     del sign_eps
 
-    def init(gains, obs, model_fn):
-        del model_fn
-        check_gain_length(gains, obs.y)
-        return ()
-
     def step(gains, state, obs, model_fn, dt):
         del dt
         model = model_fn(obs.y, obs.yd)
@@ -62,4 +57,4 @@ def ctc(sign_eps: float | None = None) -> Controller:
         u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         return u, state, ControlInfo(s=ed + 0.5 * gains.kd * e, F=F, d_hat=jnp.zeros_like(e))
 
-    return Controller(init=init, step=step, validate=validate)
+    return Controller(init=stateless_init, step=step, validate=validate)

@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from jaxrobot import linalg
-from jaxrobot.control.base import ControlInfo, Controller, check_gain_length, check_vector_gains
+from jaxrobot.control.base import ControlInfo, Controller, check_vector_gains, stateless_init
 
 Array = Any
 
@@ -52,11 +52,6 @@ def pd_ff(sign_eps: float | None = None) -> Controller:
     """
     del sign_eps
 
-    def init(gains, obs, model_fn):
-        del model_fn
-        check_gain_length(gains, obs.y)
-        return ()
-
     def step(gains, state, obs, model_fn, dt):
         del dt
         ref = obs.ref
@@ -67,4 +62,4 @@ def pd_ff(sign_eps: float | None = None) -> Controller:
         u = linalg.solve(B, F)  # unrolled, no LAPACK call
         return u, state, ControlInfo(s=ed + 2.0 * gains.kp / gains.kd * e, F=F, d_hat=jnp.zeros_like(e))
 
-    return Controller(init=init, step=step, validate=validate)
+    return Controller(init=stateless_init, step=step, validate=validate)

@@ -157,79 +157,41 @@ def _all_positive(gains_type, **special):
     return {name: special.get(name, POSITIVE) for name in gains_type._fields}
 
 
-CONTROLLERS: dict[str, Entry] = {
-    "hclsmc_observer": Entry(
-        factory=lambda sign_eps=None: hclsmc_lib.hclsmc(observer=True, sign_eps=sign_eps),
-        gains_type=hclsmc_lib.HCLSMCObserverGains,
-        generic=_hcl_obs_generic,
-        constraints=_all_positive(hclsmc_lib.HCLSMCObserverGains, p=_P_RANGE, p_o=_P_RANGE),
-        description="HCLSMC + HCL sliding-mode disturbance observer (seed 000)",
-    ),
-    "hclsmc": Entry(
-        factory=lambda sign_eps=None: hclsmc_lib.hclsmc(observer=False, sign_eps=sign_eps),
-        gains_type=hclsmc_lib.HCLSMCGains,
-        generic=_hcl_generic,
-        constraints=_all_positive(hclsmc_lib.HCLSMCGains, p=_P_RANGE),
-        description="HCLSMC without observer",
-    ),
-    "ctc": Entry(
-        factory=ctc_lib.ctc,
-        gains_type=ctc_lib.CTCGains,
-        generic=_ctc_generic,
-        constraints=_all_positive(ctc_lib.CTCGains),
-        description="computed-torque control",
-    ),
-    "pd_ff": Entry(
-        factory=pd_ff_lib.pd_ff,
-        gains_type=pd_ff_lib.PDFFGains,
-        generic=_pd_ff_generic,
-        constraints=_all_positive(pd_ff_lib.PDFFGains),
-        description="PD + model feedforward on the reference",
-    ),
-    "fsmc": Entry(
-        factory=fsmc_lib.fsmc,
-        gains_type=fsmc_lib.FSMCGains,
-        generic=_fsmc_generic,
-        constraints=_all_positive(fsmc_lib.FSMCGains),
-        description="fuzzy sliding-mode control (zero-order Takagi-Sugeno)",
-    ),
-    "stsmc": Entry(
-        factory=stsmc_lib.stsmc,
-        gains_type=stsmc_lib.STSMCGains,
-        generic=_stsmc_generic,
-        constraints=_all_positive(stsmc_lib.STSMCGains),
-        description="super-twisting sliding-mode control",
-    ),
-}
+def _entry_of(factory, gains_type, generic, description, tunable=(), **special) -> Entry:
+    """An :class:`Entry` whose gains are all ``positive`` except the ``special`` constraints."""
+    return Entry(factory=factory, gains_type=gains_type, generic=generic,
+                 constraints=_all_positive(gains_type, **special), description=description, tunable=tunable)
 
 
-# --------------------------------------------------------------------------
-# NN-TSMC and NTSMC (seed 001).
-
-# the RBF centres live in normalised input units and the initial weights are
+# NN-TSMC: the RBF centres live in normalised input units and the initial weights are
 # signed: generous intervals keep the tuner's sigmoid map centred on them
-_NN_TSMC_CONSTRAINTS = _all_positive(nn_tsmc_lib.NNTSMCGains, ratio=interval(1.0, 2.0),
-                                     centres=interval(-3.0, 3.0), w0=interval(-100.0, 100.0))
+_NN_TSMC_SPECIAL = dict(ratio=interval(1.0, 2.0), centres=interval(-3.0, 3.0), w0=interval(-100.0, 100.0))
 
-CONTROLLERS["nn_tsmc"] = Entry(
-    factory=lambda sign_eps=None: nn_tsmc_lib.nn_tsmc(sign_eps=sign_eps),
-    gains_type=nn_tsmc_lib.NNTSMCGains,
-    generic=nn_tsmc_lib.generic_gains,
-    constraints=_NN_TSMC_CONSTRAINTS,
-    description="RBF-network nonsingular terminal SMC, adaptive weights and switching gain (seed 001)",
-    # The learning loop is stable in a narrow region (nn_tsmc.py, "Tuning"): moving the
-    # centres, input scales and initial weights together with the rates made the
-    # default tuning run diverge, so by default the tuner moves the rates and widths.
-    tunable=("gamma", "gamma_k", "gamma_w", "k0", "ratio", "sigma", "widths"),
-)
-CONTROLLERS["ntsmc"] = Entry(
-    factory=lambda sign_eps=None: nn_tsmc_lib.ntsmc(sign_eps=sign_eps),
-    gains_type=nn_tsmc_lib.NNTSMCGains,
-    generic=nn_tsmc_lib.generic_gains,
-    constraints=_NN_TSMC_CONSTRAINTS,
-    description="nonsingular terminal SMC, fixed switching gain K̂(0), no network",
-    tunable=("gamma", "k0", "ratio"),
-)
+CONTROLLERS: dict[str, Entry] = {
+    "hclsmc_observer": _entry_of(
+        lambda sign_eps=None: hclsmc_lib.hclsmc(observer=True, sign_eps=sign_eps), hclsmc_lib.HCLSMCObserverGains,
+        _hcl_obs_generic, "HCLSMC + HCL sliding-mode disturbance observer (seed 000)", p=_P_RANGE, p_o=_P_RANGE),
+    "hclsmc": _entry_of(
+        lambda sign_eps=None: hclsmc_lib.hclsmc(observer=False, sign_eps=sign_eps), hclsmc_lib.HCLSMCGains,
+        _hcl_generic, "HCLSMC without observer", p=_P_RANGE),
+    "ctc": _entry_of(ctc_lib.ctc, ctc_lib.CTCGains, _ctc_generic, "computed-torque control"),
+    "pd_ff": _entry_of(pd_ff_lib.pd_ff, pd_ff_lib.PDFFGains, _pd_ff_generic, "PD + model feedforward on the reference"),
+    "fsmc": _entry_of(fsmc_lib.fsmc, fsmc_lib.FSMCGains, _fsmc_generic,
+                      "fuzzy sliding-mode control (zero-order Takagi-Sugeno)"),
+    "stsmc": _entry_of(stsmc_lib.stsmc, stsmc_lib.STSMCGains, _stsmc_generic, "super-twisting sliding-mode control"),
+    # The learning loop is stable in a narrow region (docs/default_gains.md, 3-RRC): moving the
+    # centres, input scales and initial weights together with the rates made the default
+    # tuning run diverge, so by default the tuner moves the rates and widths.
+    "nn_tsmc": _entry_of(
+        lambda sign_eps=None: nn_tsmc_lib.nn_tsmc(sign_eps=sign_eps), nn_tsmc_lib.NNTSMCGains,
+        nn_tsmc_lib.generic_gains,
+        "RBF-network nonsingular terminal SMC, adaptive weights and switching gain (seed 001)",
+        tunable=("gamma", "gamma_k", "gamma_w", "k0", "ratio", "sigma", "widths"), **_NN_TSMC_SPECIAL),
+    "ntsmc": _entry_of(
+        lambda sign_eps=None: nn_tsmc_lib.ntsmc(sign_eps=sign_eps), nn_tsmc_lib.NNTSMCGains,
+        nn_tsmc_lib.generic_gains, "nonsingular terminal SMC, fixed switching gain K̂(0), no network",
+        tunable=("gamma", "k0", "ratio"), **_NN_TSMC_SPECIAL),
+}
 
 
 def register(name: str, entry: Entry, overwrite: bool = False) -> None:
