@@ -519,3 +519,80 @@ def test_zz_case_count(capsys):
         print(f"\nproperty-test cases generated: {sum(CASES.values())} {dict(CASES)}")
     if len(CASES) >= 10:  # the whole file ran
         assert sum(CASES.values()) >= 500
+
+
+# ---------------------------------------------------------------------------
+# Command lines: refused the argparse way (exit 2, "prog: error: ..."), before anything is compiled or written.
+
+def _cli(module: str):
+    import importlib
+
+    if module == "tuning":
+        cli = importlib.import_module("tuning.cli")
+        return cli.main
+    run = importlib.import_module(module)
+    return run.main
+
+
+BAD_COMMAND_LINES = [
+    ("tuning", ["--mismatch", "1.5"], "--mismatch"),
+    ("tuning", ["--sign-eps", "-1"], "--sign-eps"),
+    ("tuning", ["--lr", "nan"], "--lr"),
+    ("tuning", ["--horizon", "-1"], "--horizon"),
+    ("tuning", ["--iterations", "0"], "--iterations"),
+    ("experiments.monte_carlo.run", ["--mismatch", "1.5"], "--mismatch"),
+    ("experiments.monte_carlo.run", ["--sign-eps", "-1"], "--sign-eps"),
+    ("experiments.monte_carlo.run", ["--horizon", "-1"], "--horizon"),
+    ("experiments.monte_carlo.run", ["--samples", "0"], "--samples"),
+    ("experiments.monte_carlo.run", ["--amplitude", "2,1"], "--amplitude"),
+    ("experiments.monte_carlo.run", ["--noise-y", "inf"], "--noise-y"),
+    ("experiments.monte_carlo.run", ["--tuned", "/no/such/tuned_gains.json"], "--tuned"),
+    ("experiments.ups_pu_comparison.run", ["--dt", "0"], "--dt"),
+    ("experiments.ups_pu_comparison.run", ["--horizon", "0.0105"], "--horizon"),
+    ("experiments.ups_pu_comparison.run", ["--noise-y", "1", "-1", "0"], "--noise-y"),
+    ("experiments.rrc_nn_tsmc.run", ["--substeps", "0"], "--substeps"),
+    ("experiments.rrc_nn_tsmc.run", ["--sign-eps", "nan"], "--sign-eps"),
+    ("experiments.tuning_comparison", ["--lr", "-0.1"], "--lr"),
+    ("experiments.benchmarks.__main__", ["--batches", "1,0"], "--batches"),
+    ("experiments.benchmarks.dynamics", ["--robots", "nope"], "--robots"),
+    ("experiments.benchmarks.monte_carlo", ["--devices", "two"], "--devices"),
+    ("experiments.compare_runs", ["/no/such/a", "/no/such/b"], "argument a"),
+]
+
+
+@pytest.mark.parametrize("module, argv, option", BAD_COMMAND_LINES, ids=[f"{m.split('.')[-2 if m.endswith(('run', '__main__')) else -1]} {' '.join(a)}" for m, a, _ in BAD_COMMAND_LINES])
+def test_bad_command_line_is_refused_the_argparse_way(module, argv, option, tmp_path, capsys):
+    out = tmp_path / "out"
+    extra = [] if module.endswith(("compare_runs", "benchmarks.dynamics", "tuning_comparison")) else ["--out", str(out)]
+    main = _cli(module)
+    with pytest.raises(SystemExit) as exit_:
+        main(argv + extra)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2
+    last = err.strip().splitlines()[-1]
+    assert ": error: " in last and option in last, err
+    assert "Traceback" not in err
+    assert not out.exists()  # nothing written by a refused run
+
+
+def test_bad_tuned_gains_files_get_one_line_naming_the_file(tmp_path, capsys):
+    from experiments.monte_carlo import run as mcrun
+
+    corrupt = tmp_path / "corrupt.json"
+    corrupt.write_text('{"robot": "ups_pu", "gains": {')
+    other_robot = tmp_path / "rrc.json"
+    other_robot.write_text(json.dumps({"robot": "rrc", "controller": "nn_tsmc", "gains": {}}))
+    other_ctrl = tmp_path / "ctc_as_hcl.json"
+    other_ctrl.write_text(json.dumps({"robot": "ups_pu", "controller": "hclsmc_observer",
+                                      "gains": transforms.gains_to_json(_GENERIC["ctc"])}))
+    out = tmp_path / "out"
+    for path, what in ((corrupt, "corrupt"), (other_robot, "for robot 'rrc'"), (other_ctrl, "lacks gain")):
+        with pytest.raises(SystemExit) as exit_:
+            argtypes.run_main(mcrun.main, mcrun.build_parser, ["--tuned", str(path), "--out", str(out),
+                                                               "--host-devices", "none", "--horizon", "0.01"])
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2
+        last = err.strip().splitlines()[-1]
+        assert f"error: {path}: " in last and what in last, err
+        assert "Traceback" not in err
+    assert not out.exists()
