@@ -1,30 +1,60 @@
-"""``python -m tuning``: tune a controller's gains on a robot's reference scenario.
+"""``python -m tuning``: tune a controller's gains by gradient descent through the closed loop.
 
     python -m tuning --robot ups_pu --controller hclsmc_observer
-    python -m tuning --robot rrc --controller nn_tsmc --iterations 60
-    python -m tuning ... --resume          # continue an interrupted run
+    python -m tuning --robot rrc --controller nn_tsmc
+    python -m tuning --config results/tuning/ups_pu-hclsmc_observer/config.json   # the same run again
+    python -m tuning ... --resume                                                # continue an interrupted run
 
-Writes ``results/tuning/<robot>-<controller>/``: ``tuned_gains.json``,
-``metrics.json`` (held-out ``before``/``after``), ``loss_curve.png``,
-``errors_before_after.png`` and ``checkpoint.npz``.
+Writes ``results/tuning/<robot>-<controller>/`` (``--out``): ``config.json`` (the
+full resolved command line, written before anything runs; ``--config`` takes
+it back), ``tuned_gains.json``, ``metrics.json`` (held-out ``before``/``after``
+on an in-distribution and an out-of-distribution set, limit margins),
+``loss_curve.png``, ``errors_before_after.png`` and ``checkpoint.npz``.
 """
 from __future__ import annotations
 
 import argparse
+import functools
+import json
+import math
 import os
 import sys
 import time
 
-import jax
-import numpy as np
+from tuning import argtypes as at
 
-from jaxrobot import robots
-from jaxrobot.scenarios import SamplerConfig
-from tuning import objective, problem as P, report, trainer, transforms
+DESCRIPTION = """\
+Tune a controller's gains on a robot by gradient descent through the simulated
+closed loop, under the same rules as the hand-tuned gains it starts from:
+
+  * drives in the loop: every rollout's plant receives the input clipped at the
+    robot's actuator limit (3UPS/PU 150 N per leg, 3-RRC 40 N·m per joint);
+    controllers and observers see the applied input;
+  * the tuner moves design variables (error poles ω, reaching slope k1·α,
+    observer bandwidth L, ...) inside the hand tuning's bounds: every linear rate
+    <= 0.2/dt (200 rad/s at 1 kHz); the peak demanded force is penalised against
+    the design budget (3UPS/PU 120 N) on its maximum over time;
+  * training and held-out rollouts carry measurement noise, inertia mismatch and
+    disturbances at the Monte-Carlo levels; the held-out evaluation has an
+    in-distribution set (fresh samples of the training family) and an
+    out-of-distribution set (a second reference trajectory and a steps-plus-
+    multi-sine disturbance family that training never sees).
+The tuned gains are the best iterate on the training batch (never a worse last one)."""
+
+EPILOG = """\
+units: lengths m, angles rad, forces N (3UPS/PU legs) or N·m (3-RRC joints), times s.
+Loss weights (--weights): ise, stable, chatter, effort, estimate are divided by
+their value at the starting gains (relative importance); saturation multiplies
+relu(peak demand / budget - 1)^2; diverged multiplies 1 per diverged rollout;
+failure multiplies the fraction of the horizon after a failure code (left the
+workspace, stroke limit, near-singular, saturated > 5 % of the time).
+Design variables per controller: --show-variables."""
 
 
-def parse_weights(text: str) -> objective.LossWeights:
+def parse_weights(text: str):
     """``"ise=1,stable=1,chatter=0.01"`` -> LossWeights (unnamed terms keep defaults)."""
+    from tuning import objective
+
     w = objective.LossWeights()
     if not text:
         return w
@@ -43,83 +73,291 @@ def parse_weights(text: str) -> objective.LossWeights:
     return w
 
 
+def _weights_type(text: str) -> str:
+    try:
+        parse_weights(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
+DEFAULT_WEIGHTS = {
+    "ups_pu": "ise=1,stable=1,chatter=0.001,effort=0.01,saturation=1000,failure=10",
+    "rrc": "ise=0.3,stable=1,estimate=1,chatter=0.001,effort=0.01,saturation=1000,failure=10",
+}
+POSITIVE_FLOAT = at.finite_positive_float
+NON_NEG = at.non_negative_float
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m tuning", description=__doc__.split("\n")[0])
-    p.add_argument("--robot", default="ups_pu", help=f"one of {list(robots.names())}")
-    p.add_argument("--controller", default="hclsmc_observer", help="a jaxrobot.control.registry name")
-    p.add_argument("--tune", default="", help="comma-separated gains to tune (default: the registry's default_tunable)")
-    p.add_argument("--iterations", type=int, default=30)
-    p.add_argument("--batch", type=int, default=8, help="training rollouts per iteration")
-    p.add_argument("--eval-batch", type=int, default=32, help="held-out rollouts")
-    p.add_argument("--lr", type=float, default=0.05)
-    p.add_argument("--clip", type=float, default=1.0)
-    p.add_argument("--weights", default="ise=1,stable=1,chatter=0.001,effort=0.01,saturation=1000",
-                   help="loss weights name=value (ise, stable, chatter, effort: normalised by the starting "
-                        "gains' values; saturation: excess over the actuator limit; diverged)")
-    p.add_argument("--risk", default="mean", choices=["mean", "cvar"])
-    p.add_argument("--alpha", type=float, default=0.9, help="CVaR level")
-    p.add_argument("--horizon", type=float, default=None, help="simulated seconds (default: the scenario's)")
-    p.add_argument("--train-horizon", type=float, default=None,
-                   help="truncated training horizon [s] (evaluation keeps the full horizon)")
-    p.add_argument("--mismatch", type=float, default=0.1, help="true inertia × U(1±m) in the batches")
-    p.add_argument("--sign-eps", type=float, default=1e-3, help="tanh(s/eps) smoothing of sign; 0 = exact")
-    p.add_argument("--remat", default="segment", choices=["none", "step", "segment"])
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--checkpoint-every", type=int, default=5)
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
-    p.add_argument("--out", default=None, help="output folder (default results/tuning/<robot>-<controller>)")
-    p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
-    p.add_argument("--cache-dir", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxrobot", "xla"),
+    from jaxrobot import robots
+
+    p = argparse.ArgumentParser(prog="python -m tuning", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = p.add_argument_group("what to tune")
+    g.add_argument("--robot", default="ups_pu", choices=list(robots.names()),
+                   help="robot (its reference scenario, limits, sampler levels and hand-tuned gains); default %(default)s")
+    g.add_argument("--controller", default="hclsmc_observer",
+                   help="controller registry name with hand-tuned gains for the robot; default %(default)s")
+    g.add_argument("--tune", default="", help="comma-separated design variables to move (default: the "
+                   "controller's default set; list them with --show-variables)")
+    g.add_argument("--show-variables", action="store_true",
+                   help="print the controller's design variables, their bounds and meaning, and exit")
+    g.add_argument("--config", type=at.existing_file, default=None,
+                   help="a config.json written by an earlier run: its options become the defaults "
+                        "(options given on this command line still win)")
+
+    g = p.add_argument_group("training and held-out batches (perturbations around the scenario)")
+    g.add_argument("--batch", type=at.positive_int, default=8, help="training rollouts per iteration; default %(default)s")
+    g.add_argument("--eval-batch", type=at.positive_int, default=32,
+                   help="rollouts in EACH held-out set (in- and out-of-distribution); default %(default)s")
+    g.add_argument("--mismatch", type=at.fraction_in(0.0, 1.0, hi_open=True), default=0.2,
+                   help="true masses and inertias × U(1 − m, 1 + m), m in [0, 1); default %(default)s")
+    g.add_argument("--amplitude", type=at.float_range(0.0, 100.0), default="0,2",
+                   help="disturbance amplitude × U(lo, hi) of the robot's nominal one (3UPS/PU 2 N, "
+                        "0.1 N·m; 3-RRC 0.2 N·m); default %(default)s")
+    g.add_argument("--omega", type=at.float_range(1e-6, 1e4, unit="rad/s"),
+                   default=f"{0.5 * math.pi:.6g},{4 * math.pi:.6g}",
+                   help="training disturbance angular frequencies U(lo, hi) [rad/s]; default %(default)s")
+    g.add_argument("--initial-error", type=NON_NEG, default=None,
+                   help="initial error of every coordinate ± U(0, a) [m or rad]; default: the robot's (3UPS/PU "
+                        "0.01, 3-RRC 0.005)")
+    g.add_argument("--noise-y", type=NON_NEG, default=None,
+                   help="measurement-noise std on y [m or rad]; default: the robot's (1e-4)")
+    g.add_argument("--noise-yd", type=NON_NEG, default=None,
+                   help="measurement-noise std on ẏ [m/s or rad/s]; default: the robot's (1e-3)")
+    g.add_argument("--ood-omega", type=at.float_range(1e-6, 1e4, unit="rad/s"),
+                   default=f"{4 * math.pi:.6g},{12 * math.pi:.6g}",
+                   help="out-of-distribution set: multi-sine disturbance frequencies U(lo, hi) [rad/s]; "
+                        "default %(default)s (above the training band)")
+    g.add_argument("--ood-harmonics", type=at.positive_int, default=3,
+                   help="out-of-distribution set: sines per coordinate; default %(default)s")
+    g.add_argument("--ood-steps", type=at.non_negative_int, default=1,
+                   help="out-of-distribution set: smoothed disturbance steps per coordinate, height ±U(0.5, 1) × "
+                        "nominal at a time U(0.1, 0.9)·T; default %(default)s")
+
+    g = p.add_argument_group("objective")
+    g.add_argument("--weights", type=_weights_type, default=None,
+                   help="loss weights name=value,... (ise, stable, chatter, effort, estimate, saturation, "
+                        f"diverged, failure); default ups_pu: {DEFAULT_WEIGHTS['ups_pu']}; rrc: {DEFAULT_WEIGHTS['rrc']}")
+    g.add_argument("--risk", default="mean", choices=["mean", "cvar"], help="batch risk; default %(default)s")
+    g.add_argument("--alpha", type=at.fraction_in(0.0, 1.0, hi_open=True), default=0.9,
+                   help="CVaR level α in [0, 1): mean of the worst (1 − α) of the batch; default %(default)s")
+    g.add_argument("--sign-eps", type=NON_NEG, default=1e-3,
+                   help="tanh(s/ε) smoothing of sign() in the laws that have one, ε >= 0 [units of s]; "
+                        "0 = exact sign; default %(default)s")
+
+    g = p.add_argument_group("optimiser (Adam on θ; a log-scaled variable moves by ≈ lr × 100 %% per step)")
+    g.add_argument("--iterations", type=at.positive_int, default=30, help="gradient steps, >= 1; default %(default)s")
+    g.add_argument("--lr", type=POSITIVE_FLOAT, default=0.05, help="initial step size, finite > 0; default %(default)s")
+    g.add_argument("--decay", type=at.float_in(0.0, 1.0, lo_open=True), default=0.3,
+                   help="final/initial step size of the cosine schedule, in (0, 1]; default %(default)s")
+    g.add_argument("--clip", type=POSITIVE_FLOAT, default=1.0, help="gradient global-norm clip, > 0; default %(default)s")
+    g.add_argument("--seed", type=at.non_negative_int, default=0,
+                   help="PRNG seed of the training and held-out samples; default %(default)s")
+
+    g = p.add_argument_group("simulation and drives")
+    g.add_argument("--horizon", type=POSITIVE_FLOAT, default=None,
+                   help="simulated time [s] of every rollout, > 0 (default: the scenario's: U 4 s, R 5 s)")
+    g.add_argument("--train-horizon", type=POSITIVE_FLOAT, default=None,
+                   help="truncated training horizon [s] (held-out sets keep --horizon)")
+    g.add_argument("--no-limits", action="store_true",
+                   help="ideal drives (no actuator limit; reproduces runs from before drives were in the loop)")
+    g.add_argument("--slew", type=POSITIVE_FLOAT, default=None,
+                   help="drive slew-rate limit [N/s or N·m/s], > 0 (default: none)")
+    g.add_argument("--delay", type=int, choices=[0, 1], default=0,
+                   help="transport delay of the drive [control periods]; default %(default)s")
+    g.add_argument("--remat", default="segment", choices=["none", "step", "segment"],
+                   help="reverse-mode checkpointing of the scan (memory vs recompute); default %(default)s")
+    g.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
+
+    g = p.add_argument_group("run")
+    g.add_argument("--out", type=at.output_dir, default=None,
+                   help="output folder (default results/tuning/<robot>-<controller>)")
+    g.add_argument("--checkpoint-every", type=at.positive_int, default=5, help="iterations; default %(default)s")
+    g.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz (same configuration)")
+    g.add_argument("--cache-dir", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxrobot", "xla"),
                    help="persistent XLA compilation cache (a resumed or repeated run skips compiling); '' disables")
     return p
 
 
+# Options that describe HOW a run is carried out, not WHAT it computes (kept out of config.json).
+_NOT_CONFIG = ("config", "resume", "show_variables", "cache_dir", "out")
+
+
+def _apply_config(parser: argparse.ArgumentParser, argv) -> argparse.Namespace:
+    """Parse; with ``--config FILE`` its values become the defaults, re-checked by each option's type."""
+    args = parser.parse_args(argv)
+    if not args.config:
+        return args
+    data = at.guard(parser, at.load_json, args.config, "tuning config", required=("robot", "controller"))
+    actions = {a.dest: a for a in parser._actions}
+    defaults = {}
+    for key, value in data.items():
+        if key.startswith("_"):
+            continue
+        if key not in actions or key in _NOT_CONFIG:
+            parser.error(f"{args.config}: unknown or misplaced option {key!r} in the tuning config")
+        act = actions[key]
+        if value is not None and act.type is not None:
+            text = ",".join(str(v) for v in value) if isinstance(value, (list, tuple)) else str(value)
+            try:
+                value = act.type(text)
+            except (argparse.ArgumentTypeError, ValueError) as err:
+                parser.error(f"{args.config}: option {key!r}: {err}")
+        if act.choices is not None and value is not None and value not in act.choices:
+            parser.error(f"{args.config}: option {key!r} must be one of {list(act.choices)}, got {value!r}")
+        defaults[key] = value
+    parser.set_defaults(**defaults)
+    return parser.parse_args(argv)
+
+
+def resolved_config(args: argparse.Namespace) -> dict:
+    """The JSON-able configuration of a run (everything that decides its result)."""
+    out = {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG}
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
 def enable_compilation_cache(path: str) -> None:
     """Compiling a closed-loop gradient takes minutes on a small CPU: keep the result on disk."""
+    import jax
+
     if path:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+def show_variables(problem) -> str:
+    from tuning import transforms
+
+    dmap = transforms.as_map(problem.base_gains, problem.constraints)
+    values = dmap.from_gains(problem.base_gains)
+    lines = [f"design variables (default set: {', '.join(problem.tunable)}):"]
+    for name, var in dmap.variables.items():
+        import numpy as np
+
+        v = np.round(np.asarray(values.get(name, np.nan), dtype=float), 6)
+        shown = v.tolist() if v.size <= 6 else f"{v.size} values in [{v.min():.3g}, {v.max():.3g}]"
+        lo, hi = np.asarray(var.lo, float), np.asarray(var.hi, float)
+        bounds = f"[{lo.min():.4g}, {hi.max():.4g}]" if lo.size > 1 or hi.size > 1 else f"[{float(lo):.4g}, {float(hi):.4g}]"
+        lines.append(f"  {name:10s} {var.kind:3s} {bounds:22s} start {shown}  {var.doc}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = _apply_config(parser, argv)
+
+    import jax
+
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
     enable_compilation_cache(args.cache_dir)
-    weights = parse_weights(args.weights)
-    if args.batch < 1 or args.eval_batch < 1:
-        raise ValueError("--batch and --eval-batch must be >= 1")
+
+    import numpy as np
+
+    from jaxrobot import robots
+    from jaxrobot.control import registry
+    from jaxrobot.scenarios import SamplerConfig, check_sampler
+    from jaxrobot.sim import Actuator, check_config
+    from tuning import objective, problem as P, report, trainer, transforms
+
     spec = robots.get(args.robot)
-    out = args.out or os.path.join("results", "tuning", f"{args.robot}-{args.controller}")
-    os.makedirs(out, exist_ok=True)
+    if args.controller not in registry.CONTROLLERS:
+        parser.error(f"argument --controller: unknown controller {args.controller!r}; known: {sorted(registry.CONTROLLERS)}")
+    if args.controller not in spec.gains:
+        parser.error(f"argument --controller: {args.controller!r} has no hand-tuned gains for robot "
+                     f"{args.robot!r}; it has: {list(spec.gains)}")
+    args.weights = args.weights or DEFAULT_WEIGHTS.get(args.robot, DEFAULT_WEIGHTS["ups_pu"])
+    weights = parse_weights(args.weights)
     sign_eps = None if args.sign_eps == 0 else args.sign_eps
     remat = None if args.remat == "none" else args.remat
+
+    def with_drive(problem):
+        """The problem's scenario with the requested drive (spec limits by default)."""
+        s = problem.scenario
+        act = s.config.actuator
+        if args.no_limits:
+            act = None
+        elif args.slew is not None or args.delay:
+            base = act if act is not None else Actuator(limit=tuple(spec.actuator_limit))
+            act = base._replace(slew=math.inf if args.slew is None else args.slew, delay=args.delay)
+        return problem._replace(scenario=s._replace(config=s.config._replace(actuator=act)))
+
     sc_kwargs = dict(remat=remat)
     if args.horizon:
         sc_kwargs["horizon"] = args.horizon
-    eval_problem = P.named_problem(args.robot, args.controller, sign_eps=sign_eps, scenario_kwargs=sc_kwargs)
     train_kwargs = dict(sc_kwargs, horizon=args.train_horizon) if args.train_horizon else sc_kwargs
-    train_problem = P.named_problem(args.robot, args.controller, sign_eps=sign_eps, scenario_kwargs=train_kwargs)
-    tunable = [s for s in args.tune.split(",") if s] or list(train_problem.tunable or sorted(train_problem.constraints))
-    transforms.check_tunable(train_problem.base_gains, tunable, train_problem.constraints)
+    try:
+        eval_problem = with_drive(P.named_problem(args.robot, args.controller, sign_eps=sign_eps,
+                                                  scenario_kwargs=sc_kwargs))
+        train_problem = with_drive(P.named_problem(args.robot, args.controller, sign_eps=sign_eps,
+                                                   scenario_kwargs=train_kwargs))
+        ood_problem = None
+        if spec.heldout_scenario:
+            ood_problem = with_drive(P.named_problem(args.robot, args.controller, sign_eps=sign_eps,
+                                                     scenario_kwargs=sc_kwargs, scenario=spec.heldout_scenario))
+        for pr in (eval_problem, train_problem):
+            check_config(pr.scenario.config)
+    except ValueError as err:
+        parser.error(str(err))
+    if args.show_variables:
+        print(show_variables(train_problem))
+        return 0
+    tunable = [s for s in args.tune.split(",") if s] or list(train_problem.tunable)
+    try:
+        transforms.check_tunable(train_problem.base_gains, tunable, train_problem.constraints)
+    except ValueError as err:
+        parser.error(f"argument --tune: {err}")
 
-    sampler = SamplerConfig(amplitude_scale=(0.5, 1.5), mismatch=args.mismatch,
-                            initial_error=spec.initial_error)
-    k_train, k_eval = jax.random.split(jax.random.PRNGKey(args.seed))
-    train_batch = P.make_batch(train_problem, k_train, args.batch, sampler)
-    eval_batch = P.make_batch(eval_problem, k_eval, args.eval_batch, sampler)
-    cfg = trainer.TrainConfig(iterations=args.iterations, learning_rate=args.lr, clip_norm=args.clip,
-                              risk=args.risk, alpha=args.alpha, checkpoint_every=args.checkpoint_every)
-    description = dict(robot=args.robot, controller=args.controller, batch=args.batch, seed=args.seed,
-                       horizon=args.horizon, train_horizon=args.train_horizon, mismatch=args.mismatch,
-                       sign_eps=sign_eps, remat=remat, float32=args.float32)
-    print(f"tuning {args.controller} on {args.robot}: gains {tunable}, batch {args.batch}, "
-          f"{args.iterations} iterations, sign {'exact' if sign_eps is None else f'tanh(s/{sign_eps})'}", flush=True)
+    n = spec.n
+    # the robot's defaults, resolved into the run's config (config.json states every number)
+    args.noise_y = float(spec.noise_std[0]) if args.noise_y is None else args.noise_y
+    args.noise_yd = float(spec.noise_std[1]) if args.noise_yd is None else args.noise_yd
+    args.initial_error = float(spec.initial_error) if args.initial_error is None else args.initial_error
+    noise = ((args.noise_y,) * n, (args.noise_yd,) * n)
+    init_err = args.initial_error
+    sampler = SamplerConfig(amplitude_scale=tuple(args.amplitude), omega_range=tuple(args.omega),
+                            mismatch=args.mismatch, initial_error=init_err, noise_std=noise)
+    T = eval_problem.scenario.config.horizon
+    ood_sampler = sampler._replace(omega_range=tuple(args.ood_omega), harmonics=args.ood_harmonics,
+                                   steps=args.ood_steps, step_window=(0.1 * T, 0.9 * T))
+    cfg = trainer.TrainConfig(iterations=args.iterations, learning_rate=args.lr, decay=args.decay,
+                              clip_norm=args.clip, risk=args.risk, alpha=args.alpha,
+                              checkpoint_every=args.checkpoint_every)
+    try:
+        check_sampler(sampler)
+        check_sampler(ood_sampler)
+        trainer.check_train_config(cfg)
+    except ValueError as err:
+        parser.error(str(err))
+
+    config = resolved_config(args)
+    description = dict(config, tunable=tunable)
+    out = args.out or os.path.join("results", "tuning", f"{args.robot}-{args.controller}")
+    ckpt = os.path.join(out, "checkpoint.npz")
+    if args.resume:
+        at.guard(parser, trainer.check_checkpoint, train_problem, tunable, weights, cfg, ckpt, description,
+                 catch=(ValueError,))
+
+    os.makedirs(out, exist_ok=True)
+    report.write_json(os.path.join(out, "config.json"), dict(config, _written_by="python -m tuning"))
+    print(f"tuning {args.controller} on {args.robot}: {', '.join(tunable)}; batch {args.batch}, "
+          f"{args.iterations} iterations, drives "
+          f"{'ideal' if train_problem.scenario.config.actuator is None else train_problem.scenario.config.actuator}",
+          flush=True)
 
     t_start = time.perf_counter()
-    print("evaluating the hand-tuned gains on the held-out batch ...", flush=True)
-    before_trajs = report.rollouts(eval_problem, eval_problem.base_gains, eval_batch)
-    before = report.summarize(before_trajs)
+    k_train, k_id, k_ood = jax.random.split(jax.random.PRNGKey(args.seed), 3)
+    train_batch = P.make_batch(train_problem, k_train, args.batch, sampler)
+    heldout = {"in_distribution": (eval_problem, P.make_batch(eval_problem, k_id, args.eval_batch, sampler))}
+    if ood_problem is not None:
+        heldout["out_of_distribution"] = (ood_problem, P.make_batch(ood_problem, k_ood, args.eval_batch, ood_sampler))
+
+    print("evaluating the hand-tuned gains on the held-out sets ...", flush=True)
+    # one compiled rollout per held-out set, shared by the before and after evaluations
+    rollers = {k: jax.jit(functools.partial(P.rollout_batch, pr)) for k, (pr, _) in heldout.items()}
+    before = {k: rollers[k](pr.base_gains, b) for k, (pr, b) in heldout.items()}
 
     # Measured cost of one forward rollout of the training batch (compiled, warm).
     fwd = jax.jit(lambda g, b: P.rollout_batch(train_problem, g, b).u)
@@ -130,42 +368,159 @@ def main(argv=None) -> int:
 
     gains, state, info = trainer.train(
         train_problem, tunable, train_batch, weights, cfg,
-        checkpoint_path=os.path.join(out, "checkpoint.npz"), resume=args.resume, run_description=description)
+        checkpoint_path=ckpt, resume=args.resume, run_description=description)
     iteration_s = (info["wall_time_s"] - (info["first_iteration_s"] or 0.0)) / max(len(state.history) - 1, 1)
 
-    print("evaluating the tuned gains on the held-out batch ...", flush=True)
-    after_trajs = report.rollouts(eval_problem, gains, eval_batch)
-    after = report.summarize(after_trajs)
+    print("evaluating the tuned gains on the held-out sets ...", flush=True)
+    after = {k: rollers[k](gains, b) for k, (pr, b) in heldout.items()}
 
+    act = eval_problem.scenario.config.actuator
+    limit = spec.limits() if act is not None else np.full(n, np.inf)
+    budget = spec.budget()
+    figures = {k: dict(before=heldout_figures(before[k], limit, budget, report),
+                       after=heldout_figures(after[k], limit, budget, report)) for k in heldout}
+    margins = transforms.bound_margins(gains, train_problem.base_gains, train_problem.constraints)
+    total_s = time.perf_counter() - t_start
+    ratio = iteration_s / forward_s if forward_s > 0 else None
     report.write_json(os.path.join(out, "tuned_gains.json"), dict(
         robot=args.robot, controller=args.controller, gains=transforms.gains_to_json(gains),
         tuned=tunable, sign_eps=sign_eps))
-    ratio = iteration_s / forward_s if forward_s > 0 else None
-    report.write_json(os.path.join(out, "metrics.json"), dict(
-        robot=args.robot, controller=args.controller, config=description, tuned_gains=tunable,
+    metrics = dict(
+        robot=args.robot, controller=args.controller, config=config, tuned_variables=tunable,
         sign="exact" if sign_eps is None else f"tanh(s/{sign_eps})",
-        before=before, after=after,
-        peak_force=dict(before=float(np.abs(np.asarray(before_trajs.u)).max()),
-                        after=float(np.abs(np.asarray(after_trajs.u)).max())),
+        before=figures["in_distribution"]["before"], after=figures["in_distribution"]["after"],
+        heldout={k: dict(v, scenario=_scenario_name(spec, k),
+                         disturbance=_family(sampler if k == "in_distribution" else ood_sampler))
+                 for k, v in figures.items()},
+        limits=dict(actuator_limit=None if act is None else limit.tolist(), effort_budget=budget.tolist(),
+                    unit=spec.actuator_unit, rate_cap=transforms.RATE_CAP_PER_DT / eval_problem.scenario.config.dt,
+                    design_variables=margins),
+        peak_force=dict(before=figures["in_distribution"]["before"]["peak_force"],
+                        after=figures["in_distribution"]["after"]["peak_force"]),
         rollouts=int(state.step * args.batch),
         rollouts_forward_equivalent=None if ratio is None else float(state.step * args.batch * ratio),
         iteration_cost_over_forward=ratio,
+        gradients=dict(iterations=state.step, skipped_nonfinite=state.skipped,
+                       applied_nonfinite=state.nonfinite_applied,
+                       finite=state.step - state.skipped - state.nonfinite_applied),
         skipped_nonfinite_gradients=state.skipped,
         final_training_risk=state.history[-1] if state.history else None,
+        best_training_risk=state.best_value,
         loss_history=state.history,
-        wall_time_s=time.perf_counter() - t_start,
+        wall_time_s=total_s,
         timing=dict(forward_rollout_batch_s=forward_s, iteration_s=iteration_s,
                     first_iteration_s=info["first_iteration_s"]),
-    ))
+    )
+    if args.robot == "ups_pu":
+        metrics["seed_claims"] = seed_claims(figures)
+    report.write_json(os.path.join(out, "metrics.json"), _json_safe(metrics))
     title = f"{args.controller} on {args.robot}"
     report.plot_loss(state.history, os.path.join(out, "loss_curve.png"), title)
     units = tuple(f"[{u}]" for u in spec.coordinate_units)
-    report.plot_before_after(before_trajs, after_trajs, os.path.join(out, "errors_before_after.png"),
-                             f"{title}: held-out |e| before vs after tuning", units)
-    print(f"before: mean stable error {before['mean_stable_error']:.3e}, p95 {before['p95_stable_error']:.3e}")
-    print(f"after:  mean stable error {after['mean_stable_error']:.3e}, p95 {after['p95_stable_error']:.3e}")
-    print(f"one iteration = {ratio:.2f} × a forward rollout of the batch; wrote {out}/")
+    report.plot_before_after(before["in_distribution"], after["in_distribution"],
+                             os.path.join(out, "errors_before_after.png"),
+                             f"{title}: held-out |e| before vs after tuning (in distribution)", units)
+    for k, v in figures.items():
+        b, a = v["before"], v["after"]
+        print(f"{k:20s} stable error mean {_fmt(b['mean_stable_error'])} -> {_fmt(a['mean_stable_error'])}, "
+              f"p95 {_fmt(b['p95_stable_error'])} -> {_fmt(a['p95_stable_error'])}; peak demand "
+              f"{_fmt(b['peak_demand'])} -> {_fmt(a['peak_demand'])} {spec.actuator_unit}; diverged "
+              f"{b['n_diverged']} -> {a['n_diverged']} of {a['n']}")
+    print(f"one iteration = {ratio:.2f} × a forward rollout of the batch; {total_s:.0f} s; wrote {out}/")
     return 0
+
+
+def _json_safe(x):
+    """inf/NaN (not JSON) become None, recursively."""
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.3g}"
+
+
+def _scenario_name(spec, key: str) -> str:
+    return spec.heldout_scenario if key == "out_of_distribution" else spec.reference_scenario
+
+
+def _family(s) -> dict:
+    return dict(amplitude_scale=list(s.amplitude_scale), omega_range=list(s.omega_range), harmonics=s.harmonics,
+                steps=s.steps, mismatch=s.mismatch, noise_std=[list(x) for x in s.noise_std],
+                initial_error=s.initial_error)
+
+
+def heldout_figures(trajs, limit, budget, report) -> dict:
+    """Batch figures of one held-out set (:func:`tuning.report.summarize`) plus the drive's side:
+    peak demand, margins to the budget and the limit, per-rollout convergence (band 1e-4) and,
+    where the trajectory has one, the force-estimate error."""
+    import jax
+    import numpy as np
+
+    from jaxrobot import metrics
+
+    out = report.summarize(trajs)
+    out["n_diverged"] = out.get("diverged", int(np.asarray(trajs.diverged).sum()))
+    ok = ~np.asarray(trajs.diverged)
+    u_dem = np.abs(np.asarray(trajs.u_demand))
+    u_app = np.abs(np.asarray(trajs.u))
+    t = trajs.t[0]
+    t_conv = np.asarray(jax.vmap(lambda e: metrics.convergence_time(t, e, 1e-4))(trajs.error))
+    if ok.any():
+        peak_dem = float(u_dem[ok].max())
+        per_roll = u_dem[ok].max(axis=(1, 2))
+        out.update(
+            peak_demand=peak_dem,
+            peak_applied=float(u_app[ok].max()),
+            p95_peak_demand=float(np.percentile(per_roll, 95)),
+            budget_margin=float(1.0 - peak_dem / float(np.min(budget))),
+            limit_margin=None if not np.all(np.isfinite(limit)) else float(1.0 - peak_dem / float(np.min(limit))),
+            rollouts_over_budget=int((per_roll > np.min(budget)).sum()),
+            rollouts_saturated=int(np.asarray(trajs.saturated)[ok].any(axis=1).sum()),
+            convergence_time_median=_quantile(t_conv[ok], 0.5),
+            convergence_time_p95=_quantile(t_conv[ok], 0.95),
+        )
+        if "d_hat" in trajs.info and "f_nonideal_actuated" in trajs.extras:
+            mask = np.asarray(metrics.stable_mask(t))
+            fe = np.abs(np.asarray(trajs.info["d_hat"]) - np.asarray(trajs.extras["f_nonideal_actuated"]))
+            fe = fe[ok][:, mask]
+            out.update(force_error_stable_max=float(np.mean(fe.max(axis=(1, 2)))),
+                       force_error_stable_max_p95=float(np.percentile(fe.max(axis=(1, 2)), 95)),
+                       force_error_stable_rms=float(np.mean(np.sqrt((fe ** 2).mean(axis=(1, 2))))))
+    return out
+
+
+def _quantile(x, q: float):
+    """An order statistic (no interpolation, so ``inf`` = never converged survives); None for inf."""
+    import numpy as np
+
+    x = np.sort(np.asarray(x, dtype=float))
+    v = float(x[min(len(x) - 1, int(np.ceil(q * len(x))) - 1)])
+    return v if np.isfinite(v) else None
+
+
+def seed_claims(figures: dict) -> dict:
+    """Seed 000's claims on scenario U against the held-out figures after tuning (with noise)."""
+    out = {}
+    for k, v in figures.items():
+        a = v["after"]
+        out[k] = {
+            "stable error <= 2e-5 (p95 of the stable-stage max |e|)": dict(
+                value=a["p95_stable_error"],
+                holds=a["p95_stable_error"] is not None and a["p95_stable_error"] <= 2e-5),
+            "converges |e|inf < 1e-4 within 0.3 s (slowest rollout)": dict(
+                value=a.get("convergence_time"), p95=a.get("convergence_time_p95"),
+                holds=a.get("convergence_time") is not None and a["convergence_time"] <= 0.3),
+            "every leg force <= 150 N (peak demand; the drive clips the applied one)": dict(
+                value=a.get("peak_demand"), peak_applied=a.get("peak_applied"),
+                holds=a.get("peak_demand") is not None and a["peak_demand"] <= 150.0),
+        }
+    return out
 
 
 if __name__ == "__main__":

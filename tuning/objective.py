@@ -1,18 +1,28 @@
 """The tuning objective: per-rollout loss terms from ``jaxrobot.metrics`` and a
 risk measure over the batch.
 
-Per rollout (all smooth in the gains):
+Per rollout (all piecewise smooth in the gains):
 
     ise        = mean_t |e / e_scale|²                  integral squared error / T
     stable     = mean over the stable stage of |e / e_scale|²
     chatter    = mean_t |Δu / (u_scale · dt)|²         energy of u̇
     effort     = mean_t |u / u_scale|²
-    saturation = mean_t Σ_i relu(|u_i| / u_limit − 1)²   actuator-limit excess
+    estimate   = mean over the stable stage of |(f̂ − f) / f_scale|²   (force-estimate error, where the
+                 trajectory has both: info["d_hat"] and extras["f_nonideal_actuated"]; else 0)
+    saturation = relu(P − 1)²,  P = max_t max_i |u_i^dem(t)| / budget_i
+                 the PEAK demanded input against the design budget (a limit that cannot be
+                 a bound on a gain is penalised on its maximum over time, not its mean)
     diverged   = 1 if the rollout diverged
+    failure    = jaxrobot.results.penalty: Σ over failure codes (left the workspace, stroke limit,
+                 near-singular, saturated > 5 % of the time, ...) of the fraction of the horizon
+                 after the code first happened (piecewise constant: it ranks iterates, no gradient)
 
-    loss = Σ_k w_k · term_k / norm_k + w_sat · saturation + w_div · diverged
+    loss = Σ_k w_k · term_k / norm_k + w_sat · saturation + w_div · diverged + w_fail · failure
 
-``norm_k`` makes the weights dimensionless: by default every term is divided
+``u^dem`` is the controller's demand before the drive (``traj.u_demand``; the
+applied ``u`` never exceeds the drive's limit, so only the demand shows how
+far a law asks beyond it); ``max`` is the exact maximum (its gradient flows
+through the peak sample). ``norm_k`` makes the weights dimensionless: by default every term is divided
 by its batch mean at the starting gains (so ``w_k`` is the relative importance
 of a term), or by 1 when ``normalise=False`` (then the weights carry units,
 as in an LQR cost). The saturation and divergence terms are never normalised
@@ -28,9 +38,10 @@ import jax
 import jax.numpy as jnp
 
 from jaxrobot import metrics
+from jaxrobot import results as results_lib
 
 Array = Any
-TERMS = ("ise", "stable", "chatter", "effort")
+TERMS = ("ise", "stable", "chatter", "effort", "estimate")
 
 
 class LossWeights(NamedTuple):
@@ -38,8 +49,10 @@ class LossWeights(NamedTuple):
     stable: float = 1.0
     chatter: float = 0.0
     effort: float = 0.0
+    estimate: float = 0.0
     saturation: float = 0.0
     diverged: float = 100.0
+    failure: float = 0.0
 
 
 def check_weights(w: LossWeights) -> None:
@@ -50,24 +63,42 @@ def check_weights(w: LossWeights) -> None:
         raise ValueError("all loss weights are zero: nothing to optimise")
 
 
-def loss_terms(traj, e_scale: Array = 1.0, u_scale: Array = 1.0, u_limit: Array = float("inf")) -> dict:
+def loss_terms(traj, e_scale: Array = 1.0, u_scale: Array = 1.0, u_limit: Array = float("inf"),
+               f_scale: Array = 1.0) -> dict:
     """The raw per-rollout terms (a dict of scalars) of one trajectory.
 
-    ``u_limit`` (scalar or (n_u,)) is the actuator limit of the saturation term.
+    ``u_limit`` (scalar or (n_u,)) is the peak-input budget of the saturation
+    term; ``f_scale`` the scale of the force-estimate error.
     """
     e = traj.error / e_scale
     u = traj.u / u_scale
     t = traj.t
     dt = t[1] - t[0]
     mask = metrics.stable_mask(t)
-    stable = jnp.sum(jnp.where(mask[:, None], e * e, 0.0)) / (jnp.sum(mask) * e.shape[1])
+    n_stable = jnp.sum(mask)
+    stable = jnp.sum(jnp.where(mask[:, None], e * e, 0.0)) / (n_stable * e.shape[1])
     du = jnp.diff(u, axis=0) / dt
+    u_dem = getattr(traj, "u_demand", None)
+    u_dem = traj.u if u_dem is None else u_dem
+    peak = jnp.max(jnp.abs(u_dem) / u_limit)
+    info, extras = getattr(traj, "info", {}) or {}, getattr(traj, "extras", {}) or {}
+    if "d_hat" in info and "f_nonideal_actuated" in extras:
+        fe = (info["d_hat"] - extras["f_nonideal_actuated"]) / f_scale
+        estimate = jnp.sum(jnp.where(mask[:, None], fe * fe, 0.0)) / (n_stable * fe.shape[1])
+    else:
+        estimate = jnp.zeros((), e.dtype)
+    if getattr(traj, "t_result", None) is not None:
+        failure = results_lib.penalty(results_lib.classify(traj).t_result, t[-1] - t[0] + dt)
+    else:
+        failure = jnp.zeros((), e.dtype)
     return dict(
+        failure=failure,
         ise=jnp.mean(e * e),
         stable=stable,
         chatter=jnp.mean(du * du),
         effort=jnp.mean(u * u),
-        saturation=jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(traj.u) / u_limit - 1.0) ** 2, axis=-1)),
+        estimate=estimate,
+        saturation=jax.nn.relu(peak - 1.0) ** 2,
         diverged=traj.diverged.astype(e.dtype),
     )
 
@@ -75,6 +106,8 @@ def loss_terms(traj, e_scale: Array = 1.0, u_scale: Array = 1.0, u_limit: Array 
 def combine(terms: dict, weights: LossWeights, norms: dict | None = None) -> Array:
     """Weighted sum of the terms of one rollout (``norms`` per term, default 1)."""
     total = weights.diverged * terms["diverged"] + weights.saturation * terms["saturation"]
+    if weights.failure:
+        total = total + weights.failure * terms["failure"]
     for k in TERMS:
         w = getattr(weights, k)
         if w:

@@ -17,6 +17,7 @@ from jaxrobot import scenarios as sc
 from jaxrobot.control import registry
 from jaxrobot.control.base import Controller
 from jaxrobot.sim import simulate
+from tuning import transforms
 
 Array = Any
 
@@ -25,13 +26,14 @@ class Problem(NamedTuple):
     scenario: sc.Scenario
     controller: Controller
     base_gains: Any  # gains NamedTuple: starting point and frozen values
-    constraints: dict  # gain name -> "positive" | ("interval", lo, hi) | "real"
+    constraints: Any  # transforms.DesignMap, or {gain: "positive" | ("interval", lo, hi) | "real"}
     scale_inertia: Callable  # (params, factor) -> params of the robot
     nominal_amplitude: Array  # (n,) disturbance amplitudes the sampler scales
     e_scale: Any = 1.0  # per-coordinate error scale of the loss
     u_scale: Any = 1.0  # per-input scale of the loss
-    tunable: tuple = ()  # gains tuned by default (empty: every constrained gain)
-    u_limit: Any = float("inf")  # actuator limit of the loss's saturation term
+    tunable: tuple = ()  # variables tuned by default (empty: every one)
+    u_limit: Any = float("inf")  # peak-input budget of the loss's saturation term (per input)
+    f_scale: Any = 1.0  # scale of the force-estimate error term
 
 
 class Batch(NamedTuple):
@@ -47,7 +49,9 @@ def make_batch(problem: Problem, key: Array, n: int, cfg: sc.SamplerConfig) -> B
     k_pert, k_noise = jax.random.split(key)
     pert = sc.sample_perturbations(k_pert, n, problem.nominal_amplitude, cfg)
     keys = jax.random.split(k_noise, n)
-    pp, s0, dist, noise = jax.vmap(lambda p, k: sc.perturbed_inputs(problem.scenario, problem.scale_inertia, p, k))(pert, keys)
+    sc.check_sampler(cfg)
+    pp, s0, dist, noise = jax.vmap(lambda p, k: sc.perturbed_inputs(problem.scenario, problem.scale_inertia, p, k,
+                                                                    cfg.step_rise))(pert, keys)
     has_noise = bool(jnp.any(pert.noise_std != 0))
     return Batch(pp, s0, dist, noise if has_noise else None, pert.mass_scale)
 
@@ -77,11 +81,17 @@ def take(batch: Batch, idx) -> Batch:
 
 
 def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.01,
-                  scenario_kwargs: Optional[dict] = None, gains: Any = None) -> Problem:
-    """The problem of tuning ``controller`` (registry name) on ``robot``'s reference scenario.
+                  scenario_kwargs: Optional[dict] = None, gains: Any = None,
+                  scenario: Optional[str] = None, design: bool = True) -> Problem:
+    """The problem of tuning ``controller`` (registry name) on one of ``robot``'s scenarios.
 
+    ``scenario``: a scenario name of the robot's spec (default: its reference one);
     ``sign_eps`` smooths ``sign`` for useful gradients (None: exact sign).
-    ``gains`` overrides the registry's default starting gains.
+    ``gains`` overrides the robot's hand-tuned starting gains. ``design=True``
+    tunes the controller's design variables with the hand tuning's bounds
+    (:func:`transforms.design_map`) where it has a map, else its gains with the
+    registry's constraints. The saturation term's budget is the spec's
+    ``effort_budget`` (the design rule; the drive's limit is in the scenario).
     """
     spec = robots.get(robot)
     if controller not in registry.CONTROLLERS:
@@ -89,7 +99,12 @@ def named_problem(robot: str, controller: str, *, sign_eps: Optional[float] = 0.
     ctrl = registry.make(controller, sign_eps=sign_eps)
     base = spec.default_gains(controller) if gains is None else gains
     ctrl.validate(base)
-    scenario = spec.scenario(**(scenario_kwargs or {}))
-    return Problem(scenario, ctrl, base, dict(registry.constraints(controller)), spec.scale_inertia,
+    sc_obj = spec.scenario(scenario, **(scenario_kwargs or {}))
+    dmap = transforms.design_map(controller, base, sc_obj.config.dt) if design else None
+    if dmap is None:
+        constraints, tunable = dict(registry.constraints(controller)), registry.default_tunable(controller)
+    else:
+        constraints, tunable = dmap, dmap.default_tunable
+    return Problem(sc_obj, ctrl, base, constraints, spec.scale_inertia,
                    jnp.asarray(spec.disturbance_amplitude, dtype=float), spec.error_scale, spec.effort_scale,
-                   registry.default_tunable(controller), jnp.asarray(spec.actuator_limit, dtype=float))
+                   tunable, jnp.asarray(spec.budget(), dtype=float), spec.effort_scale)

@@ -3,8 +3,15 @@
 One iteration: ``vmap`` the simulator over the training batch, per-rollout
 losses, batch risk, ``jax.value_and_grad`` w.r.t. the unconstrained gain
 parameters, then ``optax.chain(clip_by_global_norm, adam(schedule))`` wrapped in
-``optax.apply_if_finite`` so that a non-finite gradient is skipped (and
-counted), never applied.
+``optax.apply_if_finite``, then the projection of θ onto the design
+variables' bounds (:func:`tuning.transforms.project`).
+
+Non-finite gradients, counted honestly. ``apply_if_finite`` skips an update
+whose gradient is non-finite, but only ``max_consecutive_nonfinite`` times in a
+row: the next one is APPLIED (optax's rule, and θ then holds NaN). The loop
+counts ``skipped`` (non-finite, not applied) and ``nonfinite_applied``
+(non-finite and applied anyway) separately; the best iterate, never a NaN one,
+is what the run hands back.
 
 Checkpoints (``.npz``) are written atomically (temp file + ``os.replace``) every
 ``checkpoint_every`` iterations and at the end. A resumed run restores
@@ -25,6 +32,7 @@ import time
 from typing import Any, Callable, NamedTuple, Optional, Sequence
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -45,6 +53,7 @@ class TrainConfig(NamedTuple):
     normalise: bool = True
     checkpoint_every: int = 5
     max_consecutive_nonfinite: int = 5
+    grad_mode: str = "reverse"  # "reverse" (jax.value_and_grad) | "forward" (vmapped jvp per parameter)
 
 
 def check_train_config(cfg: TrainConfig) -> None:
@@ -59,6 +68,42 @@ def check_train_config(cfg: TrainConfig) -> None:
         raise ValueError(f"risk must be 'mean' or 'cvar', got {cfg.risk!r}")
     if not (isinstance(cfg.checkpoint_every, int) and cfg.checkpoint_every >= 1):
         raise ValueError(f"checkpoint_every must be an integer >= 1, got {cfg.checkpoint_every!r}")
+    if cfg.grad_mode not in GRAD_MODES:
+        raise ValueError(f"grad_mode must be one of {GRAD_MODES}, got {cfg.grad_mode!r}")
+
+
+GRAD_MODES = ("reverse", "forward")
+
+
+def value_and_grad(fun: Callable, mode: str = "reverse") -> Callable:
+    """``fun(theta, *args) -> (value, aux)`` to ``(theta, *args) -> ((value, aux), ∂value/∂theta)``.
+
+    ``"reverse"``: ``jax.value_and_grad`` — one backward sweep through the scan, which
+    stores (or, with ``remat``, recomputes) every step's residuals.
+    ``"forward"``: forward sensitivities (as DiffTune does) — one ``jax.jvp`` per scalar
+    parameter, the P tangents batched by ``vmap`` over the identity basis of the flat θ.
+    The primal is computed once and the tangents ride along in the same scan step
+    (``(P, batch, ...)`` elementwise code), with no tape and no rematerialisation; memory
+    O(P·state). Same gradient to round-off; cheaper than reverse when P is small (the
+    tuning problems here: 10–40 parameters), see docs/results/performance.md.
+    """
+    if mode == "reverse":
+        return jax.value_and_grad(fun, has_aux=True)
+    if mode != "forward":
+        raise ValueError(f"grad mode must be one of {GRAD_MODES}, got {mode!r}")
+
+    def forward(theta, *args):
+        flat, unravel = jax.flatten_util.ravel_pytree(theta)
+
+        def tangent(v):
+            (value, aux), (dvalue, _) = jax.jvp(lambda x: fun(unravel(x), *args), (flat,), (v,))
+            return value, aux, dvalue
+
+        basis = jnp.eye(flat.size, dtype=flat.dtype)
+        value, aux, dflat = jax.vmap(tangent, out_axes=(None, None, 0))(basis)
+        return (value, aux), unravel(dflat)
+
+    return forward
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
@@ -67,13 +112,18 @@ def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
     return optax.apply_if_finite(opt, cfg.max_consecutive_nonfinite)
 
 
+def _terms(problem: Problem, traj) -> dict:
+    return objective.loss_terms(traj, problem.e_scale, problem.u_scale, problem.u_limit,
+                                getattr(problem, "f_scale", 1.0))
+
+
 def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig) -> Callable:
     """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable."""
 
     def loss(theta, batch: Batch, norms):
         gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
         trajs = rollout_batch(problem, gains, batch)
-        terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale, problem.u_limit))(trajs)
+        terms = jax.vmap(lambda tr: _terms(problem, tr))(trajs)
         losses = jax.vmap(lambda t: objective.combine(t, weights, norms))(terms)
         return objective.risk(losses, cfg.risk, cfg.alpha), terms
 
@@ -84,7 +134,7 @@ def term_norms(problem: Problem, weights, batch: Batch, theta) -> dict:
     """Batch means of each loss term at the starting gains (finite rollouts only)."""
     gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
     trajs = jax.jit(lambda g, b: rollout_batch(problem, g, b))(gains, batch)
-    terms = jax.vmap(lambda tr: objective.loss_terms(tr, problem.e_scale, problem.u_scale, problem.u_limit))(trajs)
+    terms = jax.vmap(lambda tr: _terms(problem, tr))(trajs)
     ok = ~trajs.diverged
     if not bool(jnp.any(ok)):
         raise ValueError("every rollout of the training batch diverges at the starting gains")
@@ -100,9 +150,10 @@ class TrainState(NamedTuple):
     opt_state: Any
     step: int
     history: list  # training risk at the parameters each iteration started from
-    skipped: int  # non-finite gradients skipped so far
+    skipped: int  # non-finite gradients skipped (not applied) so far
     best_theta: dict  # the parameters with the lowest training risk seen so far
     best_value: float
+    nonfinite_applied: int = 0  # non-finite gradients applied anyway (after max_consecutive_nonfinite skips)
 
 
 # --------------------------------------------------------------------------
@@ -119,6 +170,7 @@ def save_checkpoint(path: str, state: TrainState, run_id: str, norms: dict) -> N
     payload = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
     payload["meta"] = np.asarray(json.dumps(dict(
         run_id=run_id, step=state.step, history=state.history, skipped=state.skipped,
+        nonfinite_applied=state.nonfinite_applied,
         best_value=state.best_value, n_leaves=len(leaves), norms=norms)))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
@@ -155,7 +207,7 @@ def load_checkpoint(path: str, template: TrainState, run_id: str) -> tuple[Train
         treedef, [jnp.asarray(a, dtype=jnp.asarray(b).dtype) for a, b in zip(leaves, tmpl_leaves)])
     best_value = float("inf") if meta["best_value"] is None else float(meta["best_value"])
     state = TrainState(theta, opt_state, int(meta["step"]), list(meta["history"]), int(meta["skipped"]),
-                       best_theta, best_value)
+                       best_theta, best_value, int(meta.get("nonfinite_applied", 0)))
     return state, meta["norms"]
 
 
@@ -173,6 +225,23 @@ def _progress(step: int, total: int, loss: float, skipped: int, t0: float, strea
     if step == total:
         stream.write("\n")
     stream.flush()
+
+
+def _run_id(tunable, weights, cfg, run_description) -> str:
+    return fingerprint(dict(run_description or {}, tunable=list(tunable), weights=weights._asdict(),
+                            cfg=cfg._asdict()))
+
+
+def check_checkpoint(problem: Problem, tunable: Sequence[str], weights: objective.LossWeights, cfg: TrainConfig,
+                     path: str, run_description: Optional[dict] = None) -> None:
+    """Raise ``ValueError`` naming ``path`` unless it is a readable checkpoint of this very run
+    (cheap: nothing is compiled; a CLI calls it before any work)."""
+    if not os.path.exists(path):
+        raise ValueError(f"{path}: --resume given but there is no checkpoint")
+    theta0 = transforms.init_params(problem.base_gains, tunable, problem.constraints)
+    opt = make_optimizer(cfg)
+    template = TrainState(theta0, opt.init(theta0), 0, [], 0, theta0, float("inf"))
+    load_checkpoint(path, template, _run_id(tunable, weights, cfg, run_description))
 
 
 def train(
@@ -200,8 +269,7 @@ def train(
     objective.check_weights(weights)
     theta0 = transforms.init_params(problem.base_gains, tunable, problem.constraints)
     opt = make_optimizer(cfg)
-    run_id = fingerprint(dict(run_description or {}, tunable=list(tunable), weights=weights._asdict(),
-                              cfg=cfg._asdict()))
+    run_id = _run_id(tunable, weights, cfg, run_description)
     state = TrainState(theta0, opt.init(theta0), 0, [], 0, theta0, float("inf"))
 
     if resume:
@@ -215,35 +283,39 @@ def train(
 
     @jax.jit
     def update(theta, opt_state, batch):
-        (value, _), grads = jax.value_and_grad(loss, has_aux=True)(theta, batch, norms)
+        (value, _), grads = value_and_grad(loss, cfg.grad_mode)(theta, batch, norms)
         updates, opt_state = opt.update(grads, opt_state, theta)
         finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)]))
-        return optax.apply_updates(theta, updates), opt_state, value, finite
+        # optax.apply_if_finite's own rule: applied if finite or after max_consecutive_nonfinite skips
+        applied = finite | (opt_state.notfinite_count > cfg.max_consecutive_nonfinite)
+        theta = transforms.project(optax.apply_updates(theta, updates), problem.base_gains, problem.constraints)
+        return theta, opt_state, value, finite, applied
 
     t0 = time.perf_counter()
     compile_s = None
-    theta, opt_state, step, history, skipped, best_theta, best_value = state
+    theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied = state
     history = list(history)
     last = cfg.iterations if stop_after is None else min(cfg.iterations, step + stop_after)
     while step < last:
         ts = time.perf_counter()
         theta_in = theta
-        theta, opt_state, value, finite = update(theta, opt_state, train_batch)
+        theta, opt_state, value, finite, applied = update(theta, opt_state, train_batch)
         value = float(value)
         if np.isfinite(value) and value < best_value:
             best_theta, best_value = theta_in, value
         if compile_s is None:
             compile_s = time.perf_counter() - ts
         step += 1
-        skipped += int(not bool(finite))
+        skipped += int(not bool(finite) and not bool(applied))
+        nonfinite_applied += int(not bool(finite) and bool(applied))
         history.append(value)
         if progress:
             _progress(step, cfg.iterations, value, skipped, t0)
         if checkpoint_path and (step % cfg.checkpoint_every == 0 or step == last):
             save_checkpoint(checkpoint_path, TrainState(theta, opt_state, step, history, skipped, best_theta,
-                                                        best_value), run_id, norms)
-    state = TrainState(theta, opt_state, step, history, skipped, best_theta, best_value)
+                                                        best_value, nonfinite_applied), run_id, norms)
+    state = TrainState(theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied)
     gains = transforms.to_gains(best_theta, problem.base_gains, problem.constraints)
     info = dict(norms=norms, run_id=run_id, wall_time_s=time.perf_counter() - t0,
-                first_iteration_s=compile_s, skipped=skipped)
+                first_iteration_s=compile_s, skipped=skipped, nonfinite_applied=nonfinite_applied)
     return gains, state, info

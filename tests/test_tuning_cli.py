@@ -1,0 +1,164 @@
+"""``python -m tuning`` end to end on a tiny run, its rules and its bookkeeping:
+drive limits respected, both held-out sets written, the design-variable bounds,
+a run restarted from its own config.json, refused command lines, and honest
+counting of non-finite gradients.
+
+The robot is a copy of the linear test plant with finite drive limits and a
+second (held-out) scenario, so the whole file compiles in seconds."""
+import json
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrobot import robots
+from jaxrobot.control.base import Controller
+from jaxrobot.robots import linear
+from jaxrobot.sim import Actuator
+from pdutil import PDGains, linear_batch, linear_problem
+from tuning import cli, objective, trainer, transforms
+
+LIMIT = 2.0
+
+
+def _scenario(amplitude=0.1, omega=2.0, **kw):
+    sc = linear._reference_scenario(amplitude=amplitude, omega=omega, **kw)
+    return sc._replace(config=sc.config._replace(actuator=Actuator(limit=(LIMIT,) * 3)))
+
+
+robots.register(linear.SPEC._replace(
+    name="linear_limited", scenarios={"sine": _scenario, "sine2": lambda **kw: _scenario(0.05, 3.0, **kw)},
+    actuator_limit=(LIMIT,) * 3, disturbance_amplitude=(0.2, 0.2, 0.2), heldout_scenario="sine2",
+    noise_std=(1e-4, 1e-3), initial_error=0.01), overwrite=True)
+
+TINY = ["--robot", "linear_limited", "--controller", "ctc", "--iterations", "2", "--horizon", "0.1",
+        "--batch", "2", "--eval-batch", "3", "--cache-dir", "", "--lr", "0.2", "--remat", "none"]
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tuning") / "a"
+    assert cli.main(TINY + ["--out", str(out)]) == 0
+    return out
+
+
+def test_cli_writes_everything_with_limits_and_both_heldout_sets(first_run):
+    names = set(os.listdir(first_run))
+    assert {"config.json", "tuned_gains.json", "metrics.json", "loss_curve.png", "errors_before_after.png",
+            "checkpoint.npz"} <= names
+    m = json.loads((first_run / "metrics.json").read_text())
+    keys = {"mean_stable_error", "p95_stable_error", "peak_force", "saturated_fraction", "convergence_time",
+            "chattering_tv", "effort_rms", "n", "n_diverged"}
+    for part in ("in_distribution", "out_of_distribution"):
+        for when in ("before", "after"):
+            fig = m["heldout"][part][when]
+            assert keys <= set(fig), (part, when, keys - set(fig))
+            assert fig["n"] == 3
+            assert fig["peak_applied"] <= LIMIT  # the drive never passes more than its limit
+    assert m["before"] == m["heldout"]["in_distribution"]["before"]
+    # ctc's initial demand kd·|ė(0)| = 20 × 0.2 = 4 N exceeds the 2 N drive: saturation is real and reported
+    assert m["heldout"]["in_distribution"]["before"]["peak_demand"] > LIMIT
+    assert m["heldout"]["in_distribution"]["before"]["saturated_fraction"] > 0
+    assert m["limits"]["actuator_limit"] == [LIMIT] * 3
+    omega = m["limits"]["design_variables"]["omega"]
+    assert max(omega["value"]) <= 200.0 and omega["hi"] == [200.0] * 3  # 0.2/dt at dt = 1 ms
+    assert m["gradients"]["iterations"] == 2
+
+
+def test_run_restarted_from_its_config_gives_the_same_result(first_run, tmp_path):
+    out = tmp_path / "b"
+    assert cli.main(["--config", str(first_run / "config.json"), "--out", str(out), "--cache-dir", ""]) == 0
+    a = json.loads((first_run / "tuned_gains.json").read_text())
+    b = json.loads((out / "tuned_gains.json").read_text())
+    assert a == b
+    ma, mb = (json.loads((d / "metrics.json").read_text()) for d in (first_run, out))
+    assert ma["heldout"] == mb["heldout"] and ma["loss_history"] == mb["loss_history"]
+    assert json.loads((out / "config.json").read_text()) == json.loads((first_run / "config.json").read_text())
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--mismatch", "1.5"], "--mismatch: must be a finite number in [0, 1)"),
+    (["--sign-eps", "-1"], "--sign-eps: must be a finite number >= 0"),
+    (["--lr", "nan"], "--lr: must be a finite number > 0"),
+    (["--horizon", "-1"], "--horizon: must be a finite number > 0"),
+    (["--iterations", "0"], "--iterations: must be an integer >= 1"),
+    (["--weights", "speed=1"], "unknown loss weight 'speed'"),
+    (["--tune", "omegaa"], "unknown gain 'omegaa'"),
+    (["--horizon", "0.0005"], "shorter than one control period"),
+])
+def test_bad_command_line_is_refused_and_nothing_is_overwritten(argv, message, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text("precious")
+    with pytest.raises(SystemExit) as exc:
+        cli.main(TINY + ["--out", str(out)] + argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "python -m tuning: error:" in err and message in err
+    assert "Traceback" not in err
+    assert os.listdir(out) == ["metrics.json"] and (out / "metrics.json").read_text() == "precious"
+
+
+def test_corrupt_config_and_foreign_checkpoint_are_named(first_run, tmp_path, capsys):
+    bad = tmp_path / "config.json"
+    bad.write_text("{not json")
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--config", str(bad)])
+    assert exc.value.code == 2 and f"{bad}: corrupt tuning config" in capsys.readouterr().err
+    bad.write_text(json.dumps({"robot": "linear_limited", "controller": "ctc", "mismatch": 3}))
+    with pytest.raises(SystemExit):
+        cli.main(["--config", str(bad)])
+    assert "option 'mismatch'" in capsys.readouterr().err
+    # --resume against the checkpoint of a different configuration: one line, nothing rewritten
+    before = {f: os.path.getmtime(first_run / f) for f in os.listdir(first_run)}
+    with pytest.raises(SystemExit) as exc:
+        cli.main(TINY + ["--out", str(first_run), "--resume", "--seed", "7"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "checkpoint.npz" in err and "different run configuration" in err
+    assert {f: os.path.getmtime(first_run / f) for f in os.listdir(first_run)} == before
+
+
+def test_design_bounds_hold_and_project_keeps_theta_inside():
+    # hclsmc_observer starts ON the caps (ρ = L = 200 = 0.2/dt); a push outwards stays at the cap,
+    # a push inwards moves at once (projected gradient: no dead zone beyond the bound).
+    from jaxrobot.robots import ups_pu
+
+    base = ups_pu.DEFAULT_GAINS["hclsmc_observer"]()
+    dmap = transforms.design_map("hclsmc_observer", base, 1e-3)
+    theta = transforms.init_params(base, ["omega", "rho", "L", "kappa"], dmap)
+    g0 = transforms.to_gains(theta, base, dmap)
+    for f in base._fields:
+        np.testing.assert_allclose(getattr(g0, f), getattr(base, f), rtol=1e-14)
+    out = {k: v + 50.0 for k, v in theta.items()}
+    g = transforms.to_gains(out, base, dmap)
+    np.testing.assert_allclose(g.k1 * g.alpha, 200.0, rtol=1e-12)  # ρ at its cap
+    np.testing.assert_allclose(g.L, 200.0, rtol=1e-12)
+    np.testing.assert_allclose(np.roots([1.0, float(g.lam1[0]), float(g.lam2[0])]), [-200.0, -200.0], rtol=1e-6)
+    np.testing.assert_allclose(g.k1o * g.alpha_o / g.L, 20.0, rtol=1e-12)  # κ at its upper bound
+    proj = transforms.project(out, base, dmap)
+    back = transforms.to_gains({k: v - 0.1 for k, v in proj.items()}, base, dmap)
+    np.testing.assert_allclose(back.L, 200.0 * np.exp(-0.1), rtol=1e-12)
+
+
+def _nan_grad_problem():
+    # u = −kp e − kd ė + 0·√(kp − 3): finite value at kp = 3, NaN gradient (0 · ∞)
+    def step(gains, state, obs, model_fn, dt):
+        e, ed = obs.y - obs.ref.y, obs.yd - obs.ref.yd
+        return -gains.kp * e - gains.kd * ed + 0.0 * jnp.sqrt(gains.kp - 3.0), state, {}
+
+    prob = linear_problem(horizon=0.5)
+    return prob._replace(controller=Controller(init=lambda g, o, m: (), step=step))
+
+
+def test_nonfinite_gradients_counted_as_skipped_then_applied():
+    # optax.apply_if_finite skips max_consecutive_nonfinite = 5 updates in a row, then applies the
+    # 6th and every later one (θ becomes NaN). 8 iterations: 5 skipped, 3 applied although non-finite.
+    cfg = trainer.TrainConfig(iterations=8, normalise=False)
+    gains, state, info = trainer.train(_nan_grad_problem(), ["kp"], linear_batch(), objective.LossWeights(),
+                                       cfg, progress=False)
+    assert (state.skipped, state.nonfinite_applied) == (5, 3)
+    assert float(gains.kp[0]) == 3.0  # the best iterate is the finite start, not a NaN one
+    assert math.isnan(state.history[-1])
