@@ -16,7 +16,7 @@ import numpy as np
 from tuning.report import write_json
 from tuning.trainer import fingerprint as run_hash
 
-__all__ = ["json_float", "json_list", "sci", "write_json", "write_table", "run_hash", "pyplot", "to_numpy"]
+__all__ = ["json_float", "json_list", "sci", "write_json", "write_table", "actuator_json", "run_hash", "pyplot", "to_numpy"]
 
 
 def json_float(x):
@@ -48,6 +48,16 @@ def write_table(out_dir: str, text: str, docs_path: str | None = None, title: st
             f.write(f"# {title}\n\nWritten by `{command}`; rerun it to refresh this file "
                     f"(figures and metrics.json: {out_dir}/).\n\n" + text)
     return text
+
+
+def actuator_json(config) -> dict | None:
+    """The drive of a ``SimConfig`` (``config.actuator``) as JSON: limit, slew, delay (an infinite
+    limit or slew is None: none); None when the simulation has no drive model."""
+    act = getattr(config, "actuator", None)
+    if act is None:
+        return None
+    return {k: json_list(v) if np.ndim(v) else (json_float(v) if isinstance(v, float) else v)
+            for k, v in act._asdict().items()}
 
 
 def pyplot():

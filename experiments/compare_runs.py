@@ -28,18 +28,26 @@ def _skip(key: str, ignore: tuple) -> bool:
     return any(tok in key for tok in ignore)
 
 
-def compare(a, b, rtol: float, atol: float, ignore: tuple, path: str = "") -> tuple[list[str], float, int]:
-    """(problems, largest relative difference, number of numbers compared)."""
+def compare(a, b, rtol: float, atol: float, ignore: tuple, path: str = "",
+            added: list | None = None) -> tuple[list[str], float, int]:
+    """(problems, largest relative difference, number of numbers compared).
+
+    With ``added`` (a list), keys present in B only are appended there instead of
+    counting as problems (a run that reports more than before, the same otherwise).
+    """
     problems: list[str] = []
     worst, count = 0.0, 0
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
             if _skip(str(k), ignore):
                 continue
+            if k not in a and added is not None:
+                added.append(f"{path}/{k}")
+                continue
             if k not in a or k not in b:
                 problems.append(f"{path}/{k}: only in {'B' if k not in a else 'A'}")
                 continue
-            p, w, c = compare(a[k], b[k], rtol, atol, ignore, f"{path}/{k}")
+            p, w, c = compare(a[k], b[k], rtol, atol, ignore, f"{path}/{k}", added)
             problems += p
             worst, count = max(worst, w), count + c
         return problems, worst, count
@@ -47,7 +55,7 @@ def compare(a, b, rtol: float, atol: float, ignore: tuple, path: str = "") -> tu
         if len(a) != len(b):
             return [f"{path}: lengths {len(a)} vs {len(b)}"], worst, count
         for i, (x, y) in enumerate(zip(a, b)):
-            p, w, c = compare(x, y, rtol, atol, ignore, f"{path}[{i}]")
+            p, w, c = compare(x, y, rtol, atol, ignore, f"{path}[{i}]", added)
             problems += p
             worst, count = max(worst, w), count + c
         return problems, worst, count
@@ -84,6 +92,8 @@ def main(argv=None) -> int:
     p.add_argument("--rtol", type=at.non_negative_float, default=1e-9, help="relative tolerance (default 1e-9)")
     p.add_argument("--atol", type=at.non_negative_float, default=1e-300, help="absolute tolerance (default 1e-300)")
     p.add_argument("--ignore", default=",".join(IGNORE), help="comma-separated key fragments to skip")
+    p.add_argument("--allow-added", action="store_true",
+                   help="keys only in B (new metrics) are listed, not failures; every key of A must match")
     args = p.parse_args(argv)
     ignore = tuple(s for s in args.ignore.split(",") if s)
     ok = True
@@ -93,8 +103,12 @@ def main(argv=None) -> int:
             ok = False
             continue
         with open(pa) as fa, open(pb) as fb:
-            problems, worst, count = compare(json.load(fa), json.load(fb), args.rtol, args.atol, ignore)
+            added = [] if args.allow_added else None
+            problems, worst, count = compare(json.load(fa), json.load(fb), args.rtol, args.atol, ignore, added=added)
         print(f"{pa} vs {pb}: {count} numbers, largest relative difference {worst:.2e}, {len(problems)} beyond rtol")
+        if added:
+            names = sorted({k.rsplit("/", 1)[-1] for k in added})
+            print(f"  {len(added)} keys only in B (allowed): {', '.join(names)}")
         for line in problems[:20]:
             print("  " + line)
         ok &= not problems

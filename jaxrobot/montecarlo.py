@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxrobot import metrics
+from jaxrobot import metrics, robots
 from jaxrobot import results
 from jaxrobot import scenarios as sc
 from jaxrobot.control.base import Controller
@@ -83,8 +83,6 @@ def make_study(robot, controller: Controller, scenario: Optional[str] = None, **
     ``scenario``: one of the spec's scenario names (default: its reference one),
     built with ``overrides`` (e.g. ``horizon=1.0``).
     """
-    from jaxrobot import robots
-
     spec = robots.get(robot) if isinstance(robot, str) else robot
     return Study(spec.scenario(scenario, **overrides), controller, spec.scale_inertia,
                  jnp.asarray(spec.disturbance_amplitude, dtype=float))

@@ -13,7 +13,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from experiments.common import run_hash, write_json
+from experiments.common import actuator_json, run_hash, write_json
 from jaxrobot import robots
 from tuning import argtypes as at
 
@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--process-id", type=at.non_negative_int, default=0)
     p.add_argument("--docs", action="store_true",
                    help=f"also write the table into {os.path.join('docs', 'results', 'monte_carlo_<robot>.md')}")
+    p.add_argument("--no-actuator-limits", action="store_true",
+                   help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     return p
 
 
@@ -99,9 +101,9 @@ def load_chunk(folder: str, c: int, start: int, stop: int, run_hash: str):
         raise at.InputFileError(path, f"chunk file is corrupt or incomplete ({type(exc).__name__}: {exc}); "
                          f"delete it and rerun with --resume to recompute it") from exc
     if meta.get("run_hash") != run_hash:
-        raise at.InputFileError(path, f"chunk file was written by a different run configuration "
-                         f"(samples, chunk size/device count, gains, sampler, horizon, ...); rerun without "
-                         f"--resume, or with the options of the interrupted run")
+        raise at.InputFileError(path, "chunk file was written by a different run configuration "
+                                "(samples, chunk size/device count, gains, sampler, horizon, ...); rerun without "
+                                "--resume, or with the options of the interrupted run")
     if (meta.get("chunk"), meta.get("start"), meta.get("stop")) != (c, start, stop):
         raise at.InputFileError(path, f"chunk file holds chunk {meta.get('chunk')} samples "
                          f"{meta.get('start')}..{meta.get('stop')}, expected chunk {c} samples {start}..{stop}")
@@ -195,6 +197,8 @@ def _entries(args) -> list[dict]:
         entries.append(dict(label=label, controller=data["controller"], source=os.path.abspath(path), data=data))
     sign_eps = None if args.sign_eps == 0 else args.sign_eps
     sc_kwargs = {k: v for k, v in (("horizon", args.horizon), ("dt", args.dt)) if v is not None}
+    if args.no_actuator_limits:
+        sc_kwargs["actuator"] = None
     for e in entries:
         if e["controller"] not in registry.CONTROLLERS:
             if e["data"] is not None:
@@ -282,6 +286,7 @@ def main(argv=None) -> int:
         robot=args.robot, samples=args.samples, chunk=chunk, n_chunks=n_chunks, seed=args.seed,
         key=np.asarray(jax.random.key_data(key)).tolist(), key_impl="threefry2x32 PRNGKey(seed); sample i uses "
         "fold_in(key, i)", horizon=scenario.config.horizon, dt=scenario.config.dt,
+        actuator=actuator_json(scenario.config),
         substeps=scenario.config.substeps, sign=sign, sign_eps=None if args.sign_eps == 0 else args.sign_eps,
         sampler=dict(amplitude_scale=sampler.amplitude_scale, omega_range=sampler.omega_range,
                      mismatch=sampler.mismatch, initial_error=initial_error, noise_std_y=noise_y,

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import json_float as _f, json_list as _l
-from experiments.common import to_numpy as _np, write_json as _write_json
+from experiments.common import actuator_json as _actuator_json, to_numpy as _np, write_json as _write_json
 from experiments.rrc_nn_tsmc import tables
 from experiments.rrc_nn_tsmc.definitions import (CONFIGS, DEFINITIONS, HF_CUTOFF, PRIMARY, REACHING_END, ROBOT,
                                                  SEED_REPORTED, SIGN_EPS)
@@ -160,15 +160,16 @@ def reversal_share(traj, v_band: float, threshold: float) -> dict:
 
 def run_experiment(out_dir: str, configs=CONFIGS, horizon: float = 5.0, dt: float = 1e-3, substeps: int = 1,
                    sign_eps: float = SIGN_EPS, figures: bool = True, keep_trajectories: bool = False,
-                   docs: bool = False, log=print) -> dict:
+                   docs: bool = False, actuator_limits: bool = True, log=print) -> dict:
     """Run scenario R for ``configs``, write figures, ``metrics.json`` and ``table.md`` into
-    ``out_dir`` (with ``docs`` also docs/results/rrc_nn_tsmc.md); return the metrics dict
+    ``out_dir`` (with ``docs`` also docs/results/rrc_nn_tsmc.md); ``actuator_limits=False``
+    simulates without the drives' limits (the scenario's ``actuator=None``); return the metrics dict
     (plus ``table``, ``figures`` (paths) and, if
     ``keep_trajectories``, ``trajectories = {name: Trajectory (numpy)}``)."""
     cfgs = [Config(name, sign_eps) for name in configs]
     os.makedirs(out_dir, exist_ok=True)
     t_start = time.perf_counter()
-    sc = scenario_r(horizon=horizon, dt=dt, substeps=substeps)
+    sc = scenario_r(horizon=horizon, dt=dt, substeps=substeps, **({} if actuator_limits else dict(actuator=None)))
     check_simulation(sc.plant, sc.plant_params, sc.model_params, sc.state0, sc.reference, sc.config)
     args = (sc.plant_params, sc.model_params, sc.state0, sc.reference)
 
@@ -218,7 +219,7 @@ def run_experiment(out_dir: str, configs=CONFIGS, horizon: float = 5.0, dt: floa
     out = dict(
         scenario="R (MODELS.md §4)", robot=ROBOT,
         config=dict(horizon=horizon, dt=dt, substeps=substeps, stable_stage_start=horizon / 2,
-                    primary_sign_eps=sign_eps),
+                    primary_sign_eps=sign_eps, actuator=_actuator_json(sc.config)),
         primary=[n for n in PRIMARY if n in results],
         primary_sign_mode=(f"nn_tsmc and ntsmc: tanh(s/eps), eps = {sign_eps:g}, the mode the registry defaults "
                            "were tuned with (damping of the (s, W) loop depends on eps); it gives the ~3x better "
@@ -259,6 +260,8 @@ def main(argv=None):
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "rrc_nn_tsmc"))
     p.add_argument("--docs", action="store_true", help=f"also write the table into {tables.DOCS}")
+    p.add_argument("--no-actuator-limits", action="store_true",
+                   help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     args = p.parse_args(argv)
     at.check_horizon(p, args.horizon, args.dt)
     jax.config.update("jax_enable_x64", True)
@@ -266,7 +269,7 @@ def main(argv=None):
     log(f"scenario R, {args.horizon:g} s, configurations: {', '.join(args.configs)}")
     out = run_experiment(args.out, configs=tuple(args.configs), horizon=args.horizon, dt=args.dt,
                          substeps=args.substeps, sign_eps=args.sign_eps, figures=not args.no_figures,
-                         docs=args.docs, log=log)
+                         docs=args.docs, actuator_limits=not args.no_actuator_limits, log=log)
     log("")
     log(out["table"])
     log(f"wrote {args.out}/ (metrics.json, table.md{', *.png' if not args.no_figures else ''}) "

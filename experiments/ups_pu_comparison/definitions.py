@@ -1,6 +1,8 @@
 """Constants of the scenario-U comparison and the definitions written to its metrics.json."""
 from __future__ import annotations
 
+from jaxrobot import robots
+
 ROBOT = "ups_pu"
 CONTROLLERS = ("hclsmc_observer", "hclsmc", "ctc", "pd_ff", "fsmc", "stsmc")
 PHASE_CONTROLLERS = ("hclsmc_observer", "fsmc", "stsmc")
@@ -11,8 +13,8 @@ OBSERVER_BAND_REL = 0.05  # of max |D_true,i| over the stable stage
 DEFAULT_NOISE_Y = (1e-6, 1e-5, 1e-5)  # [m, rad, rad]
 SIGN_EPS = None  # exact sign, as in the papers
 
-COORDS = ("z", "α", "β")
-POS_UNITS = ("m", "rad", "rad")
+COORDS = ("z", "α", "β")  # display names of the spec's coordinates
+POS_UNITS = robots.get(ROBOT).coordinate_units
 RATE_UNITS = ("m/s", "rad/s", "rad/s")
 ACC_UNITS = ("m/s²", "rad/s²", "rad/s²")
 FORCE_UNITS = ("N", "N·m", "N·m")

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import json_float as _f, json_list as _l, sci as _e
-from experiments.common import to_numpy as _np, write_json as _write_json
+from experiments.common import actuator_json as _actuator_json, to_numpy as _np, write_json as _write_json
 from experiments.ups_pu_comparison import figures as figures_mod
 from experiments.ups_pu_comparison import tables
 from experiments.ups_pu_comparison.tables import fmt_time
@@ -125,10 +125,12 @@ def observer_metrics(t, d_hat, D_true) -> dict:
 
 def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, dt: float = 1e-3,
                    substeps: int = 1, noise_y=DEFAULT_NOISE_Y, noise_seed: int = 0, figures: bool = True,
-                   keep_trajectories: bool = False, docs: bool = False, log=print) -> dict:
+                   keep_trajectories: bool = False, docs: bool = False, actuator_limits: bool = True,
+                   log=print) -> dict:
     """Run scenario U for ``controllers`` (noise-free, then with noise unless ``noise_y`` is None),
     write figures, ``metrics.json`` and ``table.md`` into ``out_dir`` (and, with ``docs``,
-    docs/results/ups_pu_comparison.md); return the metrics dict
+    docs/results/ups_pu_comparison.md); ``actuator_limits=False`` simulates without the drives'
+    limits (the scenario's ``actuator=None``); return the metrics dict
     (plus ``table``, and ``trajectories = {name: (traj, D_true)}`` of the noise-free runs
     if ``keep_trajectories``)."""
     for name in controllers:
@@ -136,7 +138,7 @@ def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, 
             raise ValueError(f"unknown controller {name!r}; known: {list(registry.CONTROLLERS)}")
     os.makedirs(out_dir, exist_ok=True)
     t_start = time.perf_counter()
-    sc = scenario_u(horizon=horizon, dt=dt, substeps=substeps)
+    sc = scenario_u(horizon=horizon, dt=dt, substeps=substeps, **({} if actuator_limits else dict(actuator=None)))
     check_simulation(sc.plant, sc.plant_params, sc.model_params, sc.state0, sc.reference, sc.config)
     n_steps = sc.config.n_steps
     zero_noise = jnp.zeros((n_steps, 2, 3))
@@ -182,7 +184,8 @@ def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, 
 
     out = dict(
         scenario="U (MODELS.md §4)", robot=ROBOT,
-        config=dict(horizon=horizon, dt=dt, substeps=substeps, stable_stage_start=horizon / 2),
+        config=dict(horizon=horizon, dt=dt, substeps=substeps, stable_stage_start=horizon / 2,
+                    actuator=_actuator_json(sc.config)),
         sign="exact (sign_eps = null): jnp.sign in STSMC, as in the papers; the other laws contain no sign",
         gains="jaxrobot.robots.get('ups_pu').default_gains(name); tuning protocol in docs/default_gains.md",
         definitions=DEFINITIONS,
@@ -217,6 +220,8 @@ def main(argv=None):
     p.add_argument("--noise-seed", type=at.non_negative_int, default=0)
     p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "ups_pu_comparison"))
     p.add_argument("--docs", action="store_true", help=f"also write the tables into {tables.DOCS}")
+    p.add_argument("--no-actuator-limits", action="store_true",
+                   help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     args = p.parse_args(argv)
     at.check_horizon(p, args.horizon, args.dt)
     jax.config.update("jax_enable_x64", True)
@@ -224,7 +229,8 @@ def main(argv=None):
     log(f"scenario U, {args.horizon:g} s, controllers: {', '.join(args.controllers)}")
     out = run_experiment(args.out, controllers=tuple(args.controllers), horizon=args.horizon, dt=args.dt,
                          substeps=args.substeps, noise_y=None if args.no_noise else tuple(args.noise_y),
-                         noise_seed=args.noise_seed, docs=args.docs, log=log)
+                         noise_seed=args.noise_seed, docs=args.docs,
+                         actuator_limits=not args.no_actuator_limits, log=log)
     log("")
     log(out["table"])
     log(f"wrote {args.out}/ (metrics.json, table.md, *.png) in {out['timing']['wall_time_s']:.0f} s")
