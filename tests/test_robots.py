@@ -66,3 +66,37 @@ def test_register_and_check_spec():
         assert robots.get("linear_copy").n == 3
     finally:
         robots._SPECS.pop("linear_copy")
+
+
+def test_reference_scenarios_are_those_of_models_md():
+    """Scenario U and R written out from MODELS.md §4 (closed forms, not the code's signals)."""
+    t = np.linspace(0.0, 4.0, 9)
+    pi = np.pi
+    u = robots.get("ups_pu").scenarios["U"]()
+    ref = jax.vmap(u.reference)(jnp.asarray(t))
+    xd = np.stack([0.50 + 0.04 * np.sin(pi * t), 0.15 * np.sin(pi * t), 0.15 * np.cos(pi * t)], 1)
+    np.testing.assert_allclose(ref.y, xd, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ref.yd, np.stack([0.04 * pi * np.cos(pi * t), 0.15 * pi * np.cos(pi * t),
+                                                 -0.15 * pi * np.sin(pi * t)], 1), rtol=0, atol=1e-14)
+    d = np.stack([2 * np.sin(2 * pi * t), 0.1 * np.sin(2 * pi * t + 1), 0.1 * np.cos(2 * pi * t)], 1)
+    np.testing.assert_allclose(jax.vmap(u.disturbance)(jnp.asarray(t)), d, rtol=0, atol=1e-14)
+    y0, yd0 = u.plant.output(u.plant_params, u.state0)
+    np.testing.assert_allclose(y0, [0.48, 0.05, 0.10], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(yd0, 0.0)
+    assert float(u.plant_params.leg_friction) == 5.0 and float(u.model_params.leg_friction) == 0.0
+    np.testing.assert_allclose(u.model_params.mp, 0.9 * u.plant_params.mp, rtol=1e-15)
+    np.testing.assert_allclose(u.model_params.inertia_p, 0.9 * u.plant_params.inertia_p, rtol=1e-15)
+    assert u.config.horizon == 4.0
+
+    r = robots.get("rrc").scenarios["R"]()
+    from jaxrobot.robots import rrc
+    t = np.linspace(0.0, 5.0, 7)
+    p_d = np.stack([0.04 * np.sin(pi * t), 0.04 * np.cos(pi * t) - 0.04, 0.03 * np.sin(2 * pi * t)], 1)
+    theta_d = np.stack([np.asarray(rrc.inverse_kinematics(r.plant_params, jnp.asarray(p)))[list(rrc.ACTUATED)]
+                        for p in p_d])
+    np.testing.assert_allclose(jax.vmap(r.reference)(jnp.asarray(t)).y, theta_d, rtol=0, atol=1e-14)
+    assert r.disturbance is None and r.config.horizon == 5.0
+    q0, qd0 = np.asarray(r.state0[:9]), np.asarray(r.state0[9:])
+    np.testing.assert_allclose(q0[list(rrc.PLATFORM)], 0.0, atol=1e-15)  # home
+    np.testing.assert_array_equal(qd0, 0.0)  # at rest
+    assert float(r.plant_params.f_c) == 2.0 and float(r.model_params.f_c) == 0.0  # friction unknown to the model
