@@ -168,13 +168,18 @@ def test_loss_terms_on_a_hand_made_trajectory():
     Tr = namedtuple("Tr", "t error u diverged")
     t = jnp.arange(4) * 0.5
     e = jnp.array([[1.0], [1.0], [0.0], [2.0]])
-    u = jnp.array([[0.0, 3.0], [1.0, 1.0], [0.0, -4.0], [0.0, 0.0]])  # limit 2: excess 0.5, 1.0 at two samples
+    u = jnp.array([[0.0, 3.0], [1.0, 1.0], [0.0, -4.0], [0.0, 0.0]])  # budget 2: peak |u| = 4 = 2 × budget
     terms = objective.loss_terms(Tr(t, e, u, jnp.asarray(False)), u_limit=2.0)
     assert float(terms["ise"]) == pytest.approx(6.0 / 4)
     assert float(terms["stable"]) == pytest.approx(4.0 / 2)  # t >= 0.75: the last two samples
     assert float(terms["effort"]) == pytest.approx((9 + 2 + 16) / 8)
-    assert float(terms["saturation"]) == pytest.approx((0.5**2 + 1.0**2) / 4)
+    assert float(terms["saturation"]) == pytest.approx((4.0 / 2.0 - 1.0) ** 2)  # on the peak, not the mean
+    assert float(terms["estimate"]) == 0.0  # no force estimate in this trajectory
     du = jnp.diff(u, axis=0) / 0.5
     assert float(terms["chatter"]) == pytest.approx(float(jnp.mean(du * du)))
     w = objective.LossWeights(ise=1.0, stable=0.0, saturation=10.0, diverged=100.0)
-    assert float(objective.combine(terms, w)) == pytest.approx(1.5 + 10 * 0.3125)
+    assert float(objective.combine(terms, w)) == pytest.approx(1.5 + 10 * 1.0)
+    # the demand, not the applied input, is what the budget sees
+    Td = namedtuple("Td", "t error u u_demand diverged")
+    terms_d = objective.loss_terms(Td(t, e, jnp.clip(u, -2.0, 2.0), u, jnp.asarray(False)), u_limit=2.0)
+    assert float(terms_d["saturation"]) == pytest.approx(1.0)

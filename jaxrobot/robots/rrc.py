@@ -63,7 +63,7 @@ from jaxrobot.control import nn_tsmc as nn_tsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
 from jaxrobot.robots.spec import RobotSpec
-from jaxrobot.sim import SimConfig
+from jaxrobot.sim import Actuator, SimConfig
 
 Array = Any
 
@@ -622,6 +622,11 @@ plant = Plant(
 # Scenario R and the robot's spec.
 
 
+# assumed rating: the default laws' RMS torque is ≈ 3.3 N·m, their initial peaks 8–36 N·m
+ACTUATOR_LIMIT = (40.0, 40.0, 40.0)
+DRIVE = Actuator(limit=ACTUATOR_LIMIT)
+
+
 def scenario_r(
     horizon: float = 5.0,
     dt: float = 1e-3,
@@ -634,13 +639,20 @@ def scenario_r(
     friction: bool = True,
     model_scale: float = 1.0,
     remat: Optional[str] = None,
+    actuator: Optional[Actuator] = DRIVE,
+    path: Optional[sc.Partial] = None,
 ) -> sc.Scenario:
     """Scenario R of MODELS.md §4 (3-RRC, 5 s, C-joint friction unknown to the
-    controller, reference θ1_d(t) from the inverse kinematics of p_d(t))."""
+    controller, reference θ1_d(t) from the inverse kinematics of p_d(t)).
+
+    ``actuator``: the drives (default ±40 N·m per joint, :data:`ACTUATOR_LIMIT`);
+    None for ideal drives. ``path`` replaces the Cartesian sinusoid p_d(t).
+    """
     nominal = default_params()
     plant_params = nominal if friction else without_friction(nominal)
     model_params = scale_inertia(without_friction(nominal), model_scale)
-    path = sc.sinusoid_reference(p_offset, p_amplitude, p_omega, p_phase)
+    if path is None:
+        path = sc.sinusoid_reference(p_offset, p_amplitude, p_omega, p_phase)
     q0 = inverse_kinematics(plant_params, jnp.asarray(p0, dtype=float))
     theta0 = q0[jnp.array(ACTUATED)]
     return sc.Scenario(
@@ -650,8 +662,21 @@ def scenario_r(
         state0=plant.init_state(plant_params, theta0, jnp.zeros(3)),
         reference=sc.mapped_reference(_actuated_ik, plant_params, path),
         disturbance=None,
-        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat),
+        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat, actuator=actuator),
     )
+
+
+def scenario_r2(
+    p_offset=(0.0, -0.03, 0.0),
+    p_amplitude=((0.03, 0.03, 0.02), (0.01, 0.01, 0.01)),
+    p_omega=((0.8 * np.pi, 0.8 * np.pi, 1.5 * np.pi), (2.4 * np.pi, 2.0 * np.pi, 3.0 * np.pi)),
+    p_phase=((0.0, np.pi / 2, 0.0), (0.0, 0.0, 1.0)),
+    **kwargs,
+) -> sc.Scenario:
+    """Scenario R2: scenario R with a second Cartesian path that tuning never sees,
+    a two-tone multi-sine per axis (inside the |x|, |y|, |z| ≤ 0.08 m workspace).
+    Keyword arguments as :func:`scenario_r`."""
+    return scenario_r(path=sc.multisine_reference(p_offset, p_amplitude, p_omega, p_phase), **kwargs)
 
 
 # Hand-tuned scenario-R gains; how they were chosen is docs/default_gains.md.
@@ -684,13 +709,13 @@ SPEC = RobotSpec(
     plant=plant,
     default_params=default_params,
     scale_inertia=scale_inertia,
-    scenarios={"R": scenario_r},
+    scenarios={"R": scenario_r, "R2": scenario_r2},
     coordinates=("theta11", "theta21", "theta31"),
     coordinate_units=("rad", "rad", "rad"),
     actuators=("joint 1", "joint 2", "joint 3"),
     actuator_unit="N·m",
-    # assumed rating: the default laws' RMS torque is ≈ 3.3 N·m, their initial peaks 8–36 N·m
-    actuator_limit=(40.0, 40.0, 40.0),
+    actuator_limit=ACTUATOR_LIMIT,  # see ACTUATOR_LIMIT above
+    heldout_scenario="R2",
     # scenario R has no external disturbance; robustness batches add this torque [N·m]
     disturbance_amplitude=(0.2, 0.2, 0.2),
     initial_error=0.005,
