@@ -70,9 +70,9 @@ def grid(lo: Sequence[float], hi: Sequence[float], counts: Sequence[int], n_out:
     ``width`` is in units of the grid spacing (the largest spacing over the
     inputs that have more than one centre; 1 if none has). For offline
     least-squares fits prefer 2–3 spacings: with ``width = 1`` a Gaussian grid
-    saturates at a few per cent error on smooth functions (measured: sin on
-    [−1, 1], 9–33 centres, ≈ 3 %), with 2.5 it reaches ≈ 1e-3 or better (at the
-    price of larger, cancelling weights, which ``ridge`` tames).
+    saturates at a few per cent error on smooth functions, with 2.5 it is
+    far more accurate (at the price of larger, cancelling weights, which
+    ``ridge`` tames; ``tests/test_nn_tsmc.py::test_rbf_least_squares_fits_smooth_function``).
     """
     c = grid_centres(lo, hi, counts)
     spacings = [(b - a) / (k - 1) for a, b, k in zip(lo, hi, counts) if k > 1 and b > a]
