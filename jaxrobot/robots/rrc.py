@@ -570,7 +570,9 @@ def project(params: Params, state: Array) -> Array:
 
 
 def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
-    """Applied constraint forces (9,), residual φ (6,) and the friction in θ1 coordinates Tᵀ C (3,)."""
+    """Recorded per control instant (a dict): ``Qc_ideal``, ``Qc_nonideal`` (9,) the U-K
+    constraint forces in q [N·m, N]; ``residual`` φ(q) (6,) [m]; ``f_nonideal_actuated``
+    Tᵀ C (3,) [N·m], the C-joint friction seen in the actuated angles (what NN-TSMC's f̂ learns)."""
     q, qd = state[:9], state[9:]
     _, Qi, Qn = _uk(params, q, qd, u + d, friction=True, stabilize=True)
     return {

@@ -728,6 +728,7 @@ def init_state(params: Params, y: Array, yd: Array) -> Array:
 
 
 def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
+    """Recorded per control instant: ``leg_lengths`` l (3,) [m], ``leg_rates`` l̇ = J ẋ (3,) [m/s]."""
     k = _kin(params, state[:3])
     Jz, Ja, Jb = _jacobian_rows(k)
     xd = state[3:]
