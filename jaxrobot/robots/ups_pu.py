@@ -60,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrobot import scenarios as sc
-from jaxrobot import results, screw
+from jaxrobot import linalg, results, screw
 from jaxrobot.control import hclsmc as hclsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
