@@ -585,8 +585,9 @@ def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
 
 # Health flags for the simulator (issue #16, jaxrobot/results.py): the limits of check_position /
 # check_forward_kinematics, inside jit.
-FK_TOL = 1e-9  # FK residual |ρ_i − elbow_i| − L2 above this [m]: Newton did not converge
+FK_TOL = 1e-9  # FK residual |ρ_i − elbow_i| − L2 above this [m]: Newton did not converge (float64)
 FK_BRANCH_TOL = 1e-6  # FK(θ1) farther than this from the state's platform position [m]: other solution
+# in float32 both are floored at a multiple of the round-off, eps · L2 ≈ 4e-8 m (see health)
 SINGULAR_TOL = 0.05  # sin θ_i2 (stretched/folded limb) or |det| of the unit driven links below this
 
 
@@ -594,7 +595,8 @@ def health(params: Params, state: Array) -> results.Health:
     """Per-state flags (True = violated): workspace ``|p_j| ≤ params.workspace``; kinematics —
     the platform point unreachable for a limb (the IK's cos θ_i2 would need clipping: |cos| > 1)
     or the 6-step FK of the controller's model not converged at the state's θ1
-    (residual > FK_TOL, or off the state's p by > FK_BRANCH_TOL); singular — a limb
+    (residual > FK_TOL, or off the state's p by > FK_BRANCH_TOL; each at least 1e3 / 1e4 × eps · L2
+    so that float32 round-off is not a failure); singular — a limb
     stretched/folded (sin θ_i2 < SINGULAR_TOL) or the driven links nearly coplanar
     (|det| < SINGULAR_TOL), as :func:`check_position`."""
     q = state[:9]
@@ -606,7 +608,9 @@ def health(params: Params, state: Array) -> results.Health:
     unreachable = jnp.any(jnp.abs(c2) > 1.0)
     p_fk = forward_kinematics(params, theta1)
     fk_res = jnp.max(jnp.abs(_fk_residual(params, theta1, p_fk))) / (2 * L2)
-    fk_bad = ~(fk_res <= FK_TOL) | ~(jnp.max(jnp.abs(p_fk - p)) <= FK_BRANCH_TOL)
+    round_off = jnp.finfo(jnp.result_type(p)).eps * L2
+    fk_bad = (~(fk_res <= jnp.maximum(FK_TOL, 1e3 * round_off))
+              | ~(jnp.max(jnp.abs(p_fk - p)) <= jnp.maximum(FK_BRANCH_TOL, 1e4 * round_off)))
     elbow = L1 * jnp.stack([jnp.cos(theta1), jnp.sin(theta1)], axis=1)
     link = (rho - elbow) / L2  # (3, 2) unit driven-link direction of each limb in its plane
     links = link[:, :1] * _c(A_AXES, p) + link[:, 1:] * _c(B_AXES, p)  # (3, 3)
