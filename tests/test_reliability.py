@@ -596,3 +596,16 @@ def test_bad_tuned_gains_files_get_one_line_naming_the_file(tmp_path, capsys):
         assert f"error: {path}: " in last and what in last, err
         assert "Traceback" not in err
     assert not out.exists()
+
+
+def test_rrc_health_in_float32_flags_nothing_at_a_good_state():
+    # float32 round-off (eps · L2 ≈ 4e-8 m) must not read as "FK not converged"
+    p = jnp.asarray([0.01, -0.03, 0.02], jnp.float32)
+    params32 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float32), _RRC)
+    state = jnp.concatenate([rrc.inverse_kinematics(params32, p), jnp.zeros(9, jnp.float32)])
+    assert state.dtype == jnp.float32
+    h = jax.jit(rrc.health)(params32, state)
+    assert not bool(h.kinematics) and not bool(h.singular) and not bool(h.workspace)
+    # and a state whose θ1 does not belong to its p is still caught in float32
+    bad = state.at[0].add(0.05)
+    assert bool(jax.jit(rrc.health)(params32, bad).kinematics)
