@@ -239,7 +239,19 @@ def nn_tsmc(
 
 
 def ntsmc(sign_eps: Optional[float] = None) -> Controller:
-    """Plain NTSMC: no network, fixed switching gain ``K̂ = K̂(0)``."""
+    """Plain NTSMC ``F = M (ÿ_d − Γ r⁻¹ ė^[2−r] − K̂(0) ⊙ sign(s)) + h`` on ``s = e + Γ⁻¹ ė^[r]``.
+
+    :func:`nn_tsmc` without the network (``f̂ = 0``) and with the switching gain
+    fixed at ``K̂(0)``. Gains: :class:`NNTSMCGains`, of which only ``gamma``
+    (Γ [s^(−r)]), ``ratio`` (r, 1 < r < 2) and ``k0`` (K̂(0) [rad/s² for the
+    3-RRC]) act; choose ``K̂(0)`` above the unmodelled acceleration ``|M⁻¹ f|``.
+
+    Args:
+      sign_eps: None for the exact ``sign(s)``; a float ε for ``tanh(s/ε)``.
+
+    Returns:
+      A :class:`Controller` (state :class:`NNTSMCState`, Ŵ and K̂ constant); info as :func:`nn_tsmc`.
+    """
     return nn_tsmc(sign_eps=sign_eps, use_network=False, adapt_gain=False)
 
 
