@@ -86,12 +86,20 @@ def assert_close(actual: Any, desired: Any, rtol: float = 1e-7, atol: float = 0.
     Lists are arrays here; tuples, NamedTuples and dicts are pytrees compared leaf by leaf.
     """
     if not isinstance(actual, (tuple, dict)):
-        np.testing.assert_allclose(np.asarray(actual), np.asarray(desired), rtol=rtol, atol=atol, err_msg=what)
+        _close(actual, desired, rtol, atol, what)
         return
     a_leaves, a_tree = jax.tree_util.tree_flatten_with_path(actual)
     d_leaves, d_tree = jax.tree_util.tree_flatten(desired)
     if a_tree.num_leaves != d_tree.num_leaves:
         raise AssertionError(f"{what}: structures differ: {a_tree} vs {d_tree}")
     for (path, a), d in zip(a_leaves, d_leaves):
-        name = what + jax.tree_util.keystr(path)
-        np.testing.assert_allclose(np.asarray(a), np.asarray(d), rtol=rtol, atol=atol, err_msg=name)
+        _close(a, d, rtol, atol, what + jax.tree_util.keystr(path))
+
+
+def _close(actual, desired, rtol, atol, what):
+    a, d = np.asarray(actual), np.asarray(desired)
+    if d.ndim and a.shape != d.shape:  # only a scalar ``desired`` broadcasts
+        raise AssertionError(f"{what}: shape {a.shape} differs from the desired {d.shape}")
+    # bool and integer records (flags, indices) compare as numbers
+    a, d = (x.astype(float) if x.dtype.kind in "biu" else x for x in (a, d))
+    np.testing.assert_allclose(a, d, rtol=rtol, atol=atol, err_msg=what)

@@ -40,3 +40,7 @@ def test_assert_close_fails_and_names_the_leaf():
         assert_close(P(np.ones(2), 1.0), P(np.ones(2), 1.1), rtol=1e-3, what="gains")
     with pytest.raises(AssertionError):
         assert_close(np.ones(3), np.ones(3) + 1e-6, rtol=1e-7)
+    with pytest.raises(AssertionError, match="shape"):
+        assert_close(np.ones(3), np.ones((1, 3)))  # no silent broadcasting
+    assert_close(np.ones(3), 1.0)  # a scalar desired value broadcasts
+    assert_close(np.array([True, False]), np.array([1, 0]))  # flags compare as numbers
