@@ -118,9 +118,9 @@ def _hcl_observer_gains():
 DEFAULT_GAINS = {
     "hclsmc_observer": _hcl_observer_gains,
     "hclsmc": _hcl_gains,
-    "ctc": lambda: registry.ctc_design(_six(30.0, 40.0)),
-    "pd_ff": lambda: registry.pd_ff_design(_six(30.0, 40.0), _HOME_INERTIA),
-    "stsmc": lambda: registry.stsmc_design(lam=_six(50.0, 80.0), C=_six(5.0, 40.0)),
+    "ctc": lambda: registry.ctc_design(_six(40.0, 55.0)),
+    "pd_ff": lambda: registry.pd_ff_design(_six(40.0, 55.0), _HOME_INERTIA),
+    "stsmc": lambda: registry.stsmc_design(lam=_six(50.0, 80.0), C=(10.0, 10.0, 30.0, 40.0, 40.0, 40.0)),
 }
 
 _spec_kwargs = dict(
