@@ -146,3 +146,18 @@ def test_short_run_metrics_match_independent_computations(short_run):
         np.testing.assert_allclose(mm["rms_error"], np.sqrt((e ** 2).mean(axis=0)), rtol=1e-12)
         np.testing.assert_allclose(mm["peak_force"], np.abs(tr.u).max(axis=0), rtol=1e-12)
         np.testing.assert_allclose(mm["phase_neighbourhood"], np.abs(tr.info["s"][stable]).max(), rtol=1e-12)
+
+
+def test_docs_page_names_its_command(tmp_path, monkeypatch):
+    from experiments.ups_pu_comparison import tables
+
+    page = tmp_path / "docs" / "results" / "ups_pu_comparison.md"
+    monkeypatch.setattr(tables, "DOCS", str(page))
+    out = tmp_path / "run"
+    out.mkdir()
+    tables.write(str(out), "| a | b |\n", docs=False)
+    assert (out / "table.md").read_text() == "| a | b |\n" and not page.exists()
+    tables.write(str(out), "| a | b |\n", docs=True, command="python -m experiments.ups_pu_comparison --docs -x")
+    text = page.read_text()
+    assert text.startswith("# Scenario U") and "`python -m experiments.ups_pu_comparison --docs -x`" in text
+    assert text.endswith("| a | b |\n")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import sys
 import time
 
 import jax
@@ -160,10 +161,12 @@ def reversal_share(traj, v_band: float, threshold: float) -> dict:
 
 def run_experiment(out_dir: str, configs=CONFIGS, horizon: float = 5.0, dt: float = 1e-3, substeps: int = 1,
                    sign_eps: float = SIGN_EPS, figures: bool = True, keep_trajectories: bool = False,
-                   docs: bool = False, actuator_limits: bool = True, log=print) -> dict:
+                   docs: bool = False, actuator_limits: bool = True, command: str | None = None,
+                   log=print) -> dict:
     """Run scenario R for ``configs``, write figures, ``metrics.json`` and ``table.md`` into
     ``out_dir`` (with ``docs`` also docs/results/rrc_nn_tsmc.md); ``actuator_limits=False``
-    simulates without the drives' limits (the scenario's ``actuator=None``); return the metrics dict
+    simulates without the drives' limits (the scenario's ``actuator=None``); ``command``: the command line that
+    the docs page names; return the metrics dict
     (plus ``table``, ``figures`` (paths) and, if
     ``keep_trajectories``, ``trajectories = {name: Trajectory (numpy)}``)."""
     cfgs = [Config(name, sign_eps) for name in configs]
@@ -243,7 +246,8 @@ def run_experiment(out_dir: str, configs=CONFIGS, horizon: float = 5.0, dt: floa
     out["timing"] = dict(per_configuration=timing, compilations=len(compiled),
                          wall_time_s=time.perf_counter() - t_start)
     _write_json(os.path.join(out_dir, "metrics.json"), {k: v for k, v in out.items() if k != "figures"})
-    out["table"] = tables.write(out_dir, tables.render(results, horizon, reversal), docs=docs)
+    out["table"] = tables.write(out_dir, tables.render(results, horizon, reversal), docs=docs,
+                                **({} if command is None else dict(command=command)))
     if keep_trajectories:
         out["trajectories"] = trajs
     return out
@@ -264,12 +268,14 @@ def main(argv=None):
                    help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     args = p.parse_args(argv)
     at.check_horizon(p, args.horizon, args.dt)
+    command = " ".join(["python -m experiments.rrc_nn_tsmc", *(sys.argv[1:] if argv is None else argv)])
     jax.config.update("jax_enable_x64", True)
     log = lambda s: print(s, flush=True)
     log(f"scenario R, {args.horizon:g} s, configurations: {', '.join(args.configs)}")
     out = run_experiment(args.out, configs=tuple(args.configs), horizon=args.horizon, dt=args.dt,
                          substeps=args.substeps, sign_eps=args.sign_eps, figures=not args.no_figures,
-                         docs=args.docs, actuator_limits=not args.no_actuator_limits, log=log)
+                         docs=args.docs, command=command,
+                         actuator_limits=not args.no_actuator_limits, log=log)
     log("")
     log(out["table"])
     log(f"wrote {args.out}/ (metrics.json, table.md{', *.png' if not args.no_figures else ''}) "

@@ -94,7 +94,8 @@ def render(results: dict, horizon: float, reversal: dict | None) -> str:
     return table2(results, horizon) + "\n" + verdict(results, reversal) + "\n"
 
 
-def write(out_dir: str, text: str, docs: bool = False) -> str:
-    """``table.md`` in ``out_dir``; with ``docs`` also :data:`DOCS` (with the command); returns the text."""
-    return write_table(out_dir, text, DOCS if docs else None, title="Scenario R (3-RRC): seed 001's NN-TSMC simulation", command='python -m experiments.rrc_nn_tsmc --docs')
+def write(out_dir: str, text: str, docs: bool = False, command: str = "python -m experiments.rrc_nn_tsmc --docs") -> str:
+    """``table.md`` in ``out_dir``; with ``docs`` also :data:`DOCS`, headed by ``command``; returns the text."""
+    return write_table(out_dir, text, DOCS if docs else None,
+                       title="Scenario R (3-RRC): seed 001's NN-TSMC simulation", command=command)
 

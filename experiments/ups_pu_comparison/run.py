@@ -6,6 +6,7 @@ import argparse
 import functools
 import math
 import os
+import sys
 import time
 
 import jax
@@ -126,11 +127,12 @@ def observer_metrics(t, d_hat, D_true) -> dict:
 def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, dt: float = 1e-3,
                    substeps: int = 1, noise_y=DEFAULT_NOISE_Y, noise_seed: int = 0, figures: bool = True,
                    keep_trajectories: bool = False, docs: bool = False, actuator_limits: bool = True,
-                   log=print) -> dict:
+                   command: str | None = None, log=print) -> dict:
     """Run scenario U for ``controllers`` (noise-free, then with noise unless ``noise_y`` is None),
     write figures, ``metrics.json`` and ``table.md`` into ``out_dir`` (and, with ``docs``,
     docs/results/ups_pu_comparison.md); ``actuator_limits=False`` simulates without the drives'
-    limits (the scenario's ``actuator=None``); return the metrics dict
+    limits (the scenario's ``actuator=None``); ``command``: the command line that
+    the docs page names; return the metrics dict
     (plus ``table``, and ``trajectories = {name: (traj, D_true)}`` of the noise-free runs
     if ``keep_trajectories``)."""
     for name in controllers:
@@ -203,7 +205,8 @@ def run_experiment(out_dir: str, controllers=CONTROLLERS, horizon: float = 4.0, 
     if keep_trajectories:
         out["trajectories"] = {n: (trajs[n], D_all[n]) for n in trajs}
     out["table"] = tables.write(out_dir, tables.render(clean, noisy if noise is not None else None, noise_info, horizon),
-                                docs=docs)
+                                docs=docs,
+                                **({} if command is None else dict(command=command)))
     return out
 
 
@@ -224,12 +227,13 @@ def main(argv=None):
                    help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     args = p.parse_args(argv)
     at.check_horizon(p, args.horizon, args.dt)
+    command = " ".join(["python -m experiments.ups_pu_comparison", *(sys.argv[1:] if argv is None else argv)])
     jax.config.update("jax_enable_x64", True)
     log = lambda s: print(s, flush=True)
     log(f"scenario U, {args.horizon:g} s, controllers: {', '.join(args.controllers)}")
     out = run_experiment(args.out, controllers=tuple(args.controllers), horizon=args.horizon, dt=args.dt,
                          substeps=args.substeps, noise_y=None if args.no_noise else tuple(args.noise_y),
-                         noise_seed=args.noise_seed, docs=args.docs,
+                         noise_seed=args.noise_seed, docs=args.docs, command=command,
                          actuator_limits=not args.no_actuator_limits, log=log)
     log("")
     log(out["table"])

@@ -118,7 +118,8 @@ def render(clean: dict, noisy: dict | None, noise_info: dict | None, horizon: fl
     return "\n".join(parts) + "\n"
 
 
-def write(out_dir: str, text: str, docs: bool = False) -> str:
-    """``table.md`` in ``out_dir``; with ``docs`` also :data:`DOCS` (with the command); returns the text."""
-    return write_table(out_dir, text, DOCS if docs else None, title='Scenario U (3UPS/PU): the six controllers of seed 000', command='python -m experiments.ups_pu_comparison --docs')
+def write(out_dir: str, text: str, docs: bool = False, command: str = "python -m experiments.ups_pu_comparison --docs") -> str:
+    """``table.md`` in ``out_dir``; with ``docs`` also :data:`DOCS`, headed by ``command``; returns the text."""
+    return write_table(out_dir, text, DOCS if docs else None,
+                       title='Scenario U (3UPS/PU): the six controllers of seed 000', command=command)
 
