@@ -14,6 +14,7 @@ import pytest
 
 from jaxrobot import montecarlo as mc
 from jaxrobot.sim import simulate
+from helpers import assert_close
 from pdutil import PD
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -60,10 +61,7 @@ def chunk3(setup):
 
 
 def _assert_same(a: mc.SampleMetrics, b: mc.SampleMetrics, rtol=1e-12):
-    for name in a._fields:
-        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
-        assert x.shape == y.shape, name
-        np.testing.assert_allclose(x.astype(float), y.astype(float), rtol=rtol, atol=1e-300, err_msg=name)
+    assert_close(a, b, rtol=rtol, atol=1e-300, what="metrics")
 
 
 def test_plan_chunks_rounds_to_device_multiple():
