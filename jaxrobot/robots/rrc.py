@@ -37,8 +37,9 @@ a Newton projection of the passive coordinates (θ_i2, p) onto ``φ = 0`` and of
 their rates onto ``A q̇ = 0``, the actuated angles and rates held (so the
 measured output is not touched). ``params.projection`` (1.0 on, 0.0 off) is a
 traced switch, so stabilised and unstabilised runs can share one compilation.
-Measured over 5 s of scenario R (1 ms RK4, float64, tests/test_rrc.py): max
-``|φ|`` 2e-16 m with both, 4e-12 m with Baumgarte only, 9e-10 m with neither.
+The drift over 5 s of scenario R stays below MODELS.md's 1e-8 m with either
+stabilisation (``tests/test_rrc.py::test_drift_with_and_without_stabilization``;
+figures in ``docs/equations.md``).
 
 Choices where MODELS.md is silent: centres of mass at mid-length, inertias
 ``I = m L²/12`` about the centroidal axis parallel to ``u_i`` (fields, so they

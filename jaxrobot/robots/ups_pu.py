@@ -36,8 +36,8 @@ matrix collapses to ``Σ_i K_iᵀ (m2 I + μ_i P_i) K_i`` with ``K_i = ∂v_Bi/�
 ``μ_i = (I1 + I2 + m1 e1² + m2 e2² − 2 m2 e2 l_i) / l_i²``. There is no autodiff and
 no matrix inverse in the hot path (a closed-form 3×3 LDLᵀ solve).
 
-Performance notes (XLA:CPU, measured at vmap batch 8192, see
-``experiments/bench_dynamics_ups_pu.py``): the hot path is written in
+Performance notes (XLA:CPU, vmap batch 8192, ``python -m experiments.benchmarks.dynamics``):
+the hot path is written in
 structure-of-arrays form — vectors as three components (:class:`_V`), leg
 quantities as three per-leg values (:class:`_Legs`, vectorised over legs in
 notation, unrolled when traced) — so that under ``vmap`` everything is an
