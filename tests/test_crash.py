@@ -26,6 +26,8 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 KILLS = 3
+N_CHUNKS = 24  # Monte-Carlo victim: 48 samples in chunks of 2
+ITERATIONS = 12  # tuning victim: checkpoint after every iteration
 
 MC_DRIVER = textwrap.dedent("""
     import sys, jax
@@ -42,7 +44,7 @@ MC_DRIVER = textwrap.dedent("""
     cfg = mc.MCConfig(sampler=sampler)
     samples = mc.draw_samples(jax.random.PRNGKey(3), 48, study.nominal_amplitude, sampler)
     print("READY", flush=True)
-    m, info = run_controller("ctc", study, cfg, spec.default_gains("ctc"), samples, 4, None, folder, "crash-test",
+    m, info = run_controller("ctc", study, cfg, spec.default_gains("ctc"), samples, 2, None, folder, "crash-test",
                              resume, log=lambda s: print(s, flush=True))
     np.savez(folder + "/../final.npz", **{k: np.asarray(v) for k, v in m._asdict().items() if v is not None})
     print("DONE", flush=True)
@@ -58,7 +60,7 @@ TUNE_DRIVER = textwrap.dedent("""
     prob = P.named_problem("linear", "ctc", scenario_kwargs=dict(horizon=0.1))
     tunable = list(prob.tunable or sorted(prob.constraints))
     batch = P.make_batch(prob, jax.random.PRNGKey(1), 2, SamplerConfig(mismatch=0.2))
-    cfg = trainer.TrainConfig(iterations=12, learning_rate=0.05, checkpoint_every=1)
+    cfg = trainer.TrainConfig(iterations=12, learning_rate=0.05, checkpoint_every=1)  # = ITERATIONS
     print("READY", flush=True)
     gains, state, info = trainer.train(prob, tunable, batch, cfg=cfg, checkpoint_path=path, resume=resume,
                                        run_description=dict(test="crash"), progress=False)
@@ -79,28 +81,40 @@ def _env(cache):
 def _token(path):
     """What the run has written so far: the chunk files of a folder, or a file's mtime."""
     if os.path.isdir(path):
-        return tuple(sorted(n for n in os.listdir(path) if n.endswith(".npz")))
+        return frozenset(n for n in os.listdir(path) if n.endswith(".npz"))
     return os.stat(path).st_mtime_ns if os.path.exists(path) else None
 
 
-def _watch(driver, args, env, watched, kill_after=None, timeout=240):
-    """Run the driver; ``t_first`` = when it first wrote ``watched`` (a new chunk / checkpoint).
-    With ``kill_after`` (s), SIGKILL it that long after t_first. Returns (span after t_first, killed)."""
-    start = _token(watched)
+def _changes(start, now) -> int:
+    if isinstance(now, frozenset):
+        return len(now - start)
+    return 0 if now == start else 1
+
+
+def _watch(driver, args, env, watched, kill_at=None, timeout=240):
+    """Run the driver, counting the writes it makes to ``watched`` (new chunk files / checkpoint
+    rewrites). ``kill_at = (n, delay)``: SIGKILL it ``delay`` s after its n-th write.
+    Returns (times of the writes after the first, killed)."""
     proc = subprocess.Popen([sys.executable, "-c", driver, *args], env=env, cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    t_first, killed, deadline = None, False, time.monotonic() + timeout
+    prev, writes, t_kill, killed = _token(watched), 0, None, False
+    start, times, deadline = prev, [], time.monotonic() + timeout
     try:
         while proc.poll() is None:
             now = time.monotonic()
             assert now < deadline, "driver hung"
-            if t_first is None and _token(watched) != start:
-                t_first = now
-            if t_first is not None and kill_after is not None and now - t_first >= kill_after:
+            tok = _token(watched)
+            if tok != prev:
+                writes = _changes(start, tok) if isinstance(tok, frozenset) else writes + 1
+                times.append(now)
+                prev = tok
+                if kill_at is not None and t_kill is None and writes >= kill_at[0]:
+                    t_kill = now + kill_at[1]
+            if t_kill is not None and now >= t_kill:
                 proc.send_signal(signal.SIGKILL)
                 killed = True
                 break
-            time.sleep(0.002)
+            time.sleep(0.001)
         proc.wait(timeout=30)
         err = proc.stderr.read()
     finally:
@@ -109,7 +123,15 @@ def _watch(driver, args, env, watched, kill_after=None, timeout=240):
             proc.wait()
     if not killed:
         assert proc.returncode == 0, err[-3000:]
-    return (None if t_first is None else time.monotonic() - t_first), killed
+    return times, killed
+
+
+def _plan_kill(rng, done: int, total: int, times) -> tuple[int, float]:
+    """A random moment inside the rest of the run: after its write n (1 ≤ n ≤ half the writes left,
+    so every kill leaves work for the next), plus a random fraction of half a write interval (kills
+    land inside a write as well as between writes)."""
+    step = float(np.median(np.diff(times))) if len(times) > 1 else 0.05
+    return rng.randint(1, max(1, (total - done) // 2)), rng.uniform(0.0, 0.5 * step)
 
 
 def _assert_files_readable(folder):
@@ -135,25 +157,25 @@ def test_monte_carlo_survives_sigkill(tmp_path, capsys):
     ref_dir, run_dir = tmp_path / "ref" / "chunks", tmp_path / "run" / "chunks"
     os.makedirs(ref_dir)
     os.makedirs(run_dir)
-    # the reference fills the XLA cache; its span after the first chunk (compiled by then) is where kills aim
-    span, _ = _watch(MC_DRIVER, [str(ref_dir), "0"], env, str(ref_dir))
+    times, _ = _watch(MC_DRIVER, [str(ref_dir), "0"], env, str(ref_dir))  # also fills the XLA cache
     ref = np.load(tmp_path / "ref" / "final.npz")
     killed = 0
     for i in range(KILLS):
+        done = len(_token(str(run_dir)))
+        n, delay = _plan_kill(rng, done, N_CHUNKS, times)
         # the first attempt starts fresh, later ones resume whatever the killed run left
-        after = rng.uniform(0.0, span)
-        _, k = _watch(MC_DRIVER, [str(run_dir), "1" if i else "0"], env, str(run_dir), kill_after=after)
+        _, k = _watch(MC_DRIVER, [str(run_dir), "1" if i else "0"], env, str(run_dir), kill_at=(n, delay))
         killed += k
-        with capsys.disabled():
-            print(f"\nMonte-Carlo kill {i + 1}: {after:.3f} s after its first new chunk (run span {span:.3f} s), "
-                  f"landed={k}, chunks on disk {len(_token(str(run_dir)))}/12")
         _assert_files_readable(run_dir)
+        with capsys.disabled():
+            print(f"\nMonte-Carlo kill {i + 1}: {delay * 1e3:.1f} ms after its write {n} (resumed with {done}/"
+                  f"{N_CHUNKS} chunks), landed={k}, chunks on disk {len(_token(str(run_dir)))}/{N_CHUNKS}")
     _watch(MC_DRIVER, [str(run_dir), "1"], env, str(run_dir))
     got = np.load(tmp_path / "run" / "final.npz")
     assert sorted(got.files) == sorted(ref.files)
     for k in ref.files:
         np.testing.assert_allclose(got[k], ref[k], rtol=1e-12, atol=0, err_msg=k)
-    assert killed >= 1, "no kill landed during a run: the test did not interrupt anything"
+    assert killed == KILLS, "a kill did not land inside a run"
 
 
 def test_monte_carlo_refuses_a_partial_or_foreign_chunk(tmp_path):
@@ -181,28 +203,33 @@ def test_monte_carlo_refuses_a_partial_or_foreign_chunk(tmp_path):
 
 
 def test_tuning_survives_sigkill(tmp_path, capsys):
+    from tuning import trainer
+
     rng = random.Random(13)
     env = _env(tmp_path / "xla")
     ref_path, run_path = tmp_path / "ref" / "checkpoint.npz", tmp_path / "run" / "checkpoint.npz"
-    # the reference fills the XLA cache; its span after the first checkpoint is where kills aim
-    span, _ = _watch(TUNE_DRIVER, [str(ref_path), "0"], env, str(ref_path))
+    times, _ = _watch(TUNE_DRIVER, [str(ref_path), "0"], env, str(ref_path))  # also fills the XLA cache
     ref = json.load(open(str(ref_path) + ".final.json"))
     killed = 0
     for i in range(KILLS):
-        resume = run_path.exists()  # a kill before the first checkpoint leaves nothing to resume
-        after = rng.uniform(0.0, span)
-        _, k = _watch(TUNE_DRIVER, [str(run_path), "1" if resume else "0"], env, str(run_path), kill_after=after)
+        done = 0
+        if run_path.exists():  # a kill before the first checkpoint leaves nothing to resume
+            with np.load(run_path) as z:
+                done = json.loads(str(z["meta"]))["step"]
+        n, delay = _plan_kill(rng, done, ITERATIONS, times)
+        _, k = _watch(TUNE_DRIVER, [str(run_path), "1" if run_path.exists() else "0"], env, str(run_path),
+                      kill_at=(n, delay))
         killed += k
-        with capsys.disabled():
-            print(f"\ntuning kill {i + 1}: {after:.3f} s after its first new checkpoint (run span {span:.3f} s), "
-                  f"landed={k}")
         if run_path.parent.exists():
             _assert_files_readable(run_path.parent)
+        with capsys.disabled():
+            print(f"\ntuning kill {i + 1}: {delay * 1e3:.1f} ms after its checkpoint write {n} (resumed at "
+                  f"iteration {done}/{ITERATIONS}), landed={k}")
     _watch(TUNE_DRIVER, [str(run_path), "1" if run_path.exists() else "0"], env, str(run_path))
     got = json.load(open(str(run_path) + ".final.json"))
-    assert got["step"] == ref["step"] == 12
+    assert got["step"] == ref["step"] == ITERATIONS
     np.testing.assert_allclose(got["history"], ref["history"], rtol=1e-12, atol=0)
     assert got["gains"].keys() == ref["gains"].keys()
     for k in ref["gains"]:
         np.testing.assert_allclose(got["gains"][k], ref["gains"][k], rtol=1e-12, atol=0, err_msg=k)
-    assert killed >= 1, "no kill landed during a run: the test did not interrupt anything"
+    assert killed == KILLS, "a kill did not land inside a run"
