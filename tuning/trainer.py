@@ -119,6 +119,10 @@ def _terms(problem: Problem, traj) -> dict:
 
 def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig) -> Callable:
     """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable."""
+    if cfg.grad_mode == "forward" and problem.scenario.config.remat is not None:
+        # forward sensitivities keep no tape: checkpointing only adds work (measured 5x at 1 s)
+        problem = problem._replace(scenario=problem.scenario._replace(
+            config=problem.scenario.config._replace(remat=None)))
 
     def loss(theta, batch: Batch, norms):
         gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
