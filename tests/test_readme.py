@@ -1,8 +1,9 @@
 """The README's example runs, and the numbers it prints are right.
 
 Contract with the README (its first ```python block): it defines ``traj`` (the
-:class:`jaxrobot.sim.Trajectory` it reports on), ``loss`` (a scalar function of
-``gains``), ``gains`` and ``grads = jax.grad(loss)(gains)``, and prints numbers.
+:class:`jaxrobot.sim.Trajectory` it reports on), ``loss`` (a scalar function) and
+``grads = jax.grad(loss)(x)`` for some ``x`` it also defines (a variable, or a
+field of a gains NamedTuple such as ``gains.kp``), and prints numbers.
 Every printed decimal number must be, to its printed precision, one of the
 independently computed figures below: a tracking-error or effort figure of
 ``traj`` recomputed with numpy from ``y``, ``ref.y`` and ``u``, or an entry of
@@ -39,6 +40,25 @@ def _printed_numbers(text):
     return out
 
 
+def _gradient_point(ns, loss, grads):
+    """The ``x`` of ``grads = jax.grad(loss)(x)``: a namespace value (or a field of one) shaped like ``grads``."""
+    shape = lambda tree: jax.tree_util.tree_map(np.shape, tree)
+    target = (jax.tree_util.tree_structure(grads), shape(grads))
+    candidates = [v for v in ns.values() if not callable(v)]
+    candidates += [f for v in candidates if isinstance(v, tuple) and hasattr(v, "_fields") for f in v]
+    for x in candidates:
+        try:
+            if (jax.tree_util.tree_structure(x), shape(x)) != target:
+                continue
+        except Exception:  # not a pytree of arrays
+            continue
+        again = jax.grad(loss)(x)
+        if all(np.allclose(a, b, rtol=1e-12, atol=0) for a, b in
+               zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(grads))):
+            return x
+    raise AssertionError("the README example's grads is not jax.grad(loss) at any value it defines")
+
+
 def _trajectory_figures(traj):
     """max, RMS and mean square of e = y − y_d (all, per coordinate, last half), peak and RMS |u|."""
     t = np.asarray(traj.t)
@@ -58,9 +78,10 @@ def test_readme_example_runs_and_prints_right_numbers(capsys):
     ns = {}
     exec(compile(_example_source(), str(README), "exec"), ns)
     out = capsys.readouterr().out
-    for name in ("traj", "loss", "gains", "grads"):
+    for name in ("traj", "loss", "grads"):
         assert name in ns, f"the README example must define {name!r} (tests/test_readme.py)"
-    traj, loss, gains, grads = ns["traj"], ns["loss"], ns["gains"], ns["grads"]
+    traj, loss, grads = ns["traj"], ns["loss"], ns["grads"]
+    gains = _gradient_point(ns, loss, grads)
     assert isinstance(traj, Trajectory)
     assert not bool(traj.diverged)
 
