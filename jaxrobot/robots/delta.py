@@ -149,7 +149,7 @@ _HOME_INERTIA = (0.9 * 5.41, 0.9 * 5.41, 0.9 * 10.17)  # 0.9 × diag M at (0, 0,
 
 
 def _hcl_gains():
-    return registry.hclsmc_design(omega=30.0, rho=200.0, k1=4.0, k2=1.0, beta=0.5, p=1.0)
+    return registry.hclsmc_design(omega=50.0, rho=200.0, k1=4.0, k2=1.0, beta=0.5, p=1.0)
 
 
 def _hcl_observer_gains():
@@ -160,9 +160,9 @@ def _hcl_observer_gains():
 DEFAULT_GAINS = {
     "hclsmc_observer": _hcl_observer_gains,
     "hclsmc": _hcl_gains,
-    "ctc": lambda: registry.ctc_design(30.0),
-    "pd_ff": lambda: registry.pd_ff_design(30.0, _HOME_INERTIA),
-    "stsmc": lambda: registry.stsmc_design(lam=50.0, C=5.0),
+    "ctc": lambda: registry.ctc_design(80.0),
+    "pd_ff": lambda: registry.pd_ff_design(80.0, _HOME_INERTIA),
+    "stsmc": lambda: registry.stsmc_design(lam=50.0, C=100.0),
 }
 
 _spec_kwargs = dict(
