@@ -98,7 +98,7 @@ def mjcf_string(desc: pr.Description, params: Optional[pr.Params] = None, timest
                 integrator: str = "RK4", solref: Optional[tuple] = None,
                 solimp: tuple = (0.9999, 0.9999, 0.001), axial_eps: float = 1e-10) -> str:
     """The MJCF text of a described robot (numbers from ``params``, default the description's)."""
-    params = pr.default_params(desc) if params is None else params
+    params = pr.default_params(desc, xp=np) if params is None else params
     st = pr._structure(desc)
     if solref is None:
         solref = (2.0 * timestep, 1.0)

@@ -45,7 +45,7 @@ def build(desc, params=None) -> PinocchioParallel:
 
     from jaxrobot.robots import parallel as pr
 
-    params = pr.default_params(desc) if params is None else params
+    params = pr.default_params(desc, xp=np) if params is None else params
     model = pin.Model()
     model.gravity = pin.Motion(np.array([0.0, 0.0, -float(params.g)]), np.zeros(3))
 

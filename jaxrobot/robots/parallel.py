@@ -269,8 +269,8 @@ def _inertia(I) -> np.ndarray:
     return np.diag(I) if I.shape == (3,) else I
 
 
-def _chain_params(joints, bodies) -> ChainParams:
-    f = lambda v: jnp.asarray(np.asarray(v, float))
+def _chain_params(joints, bodies, xp=jnp) -> ChainParams:
+    f = lambda v: xp.asarray(np.asarray(v, float))
     return ChainParams(
         axis=f([j.axis for j in joints]), point=f([j.point for j in joints]), home=f([j.home for j in joints]),
         mass=f([b.mass for b in bodies]).reshape(len(bodies)),
@@ -278,18 +278,19 @@ def _chain_params(joints, bodies) -> ChainParams:
         inertia=f([_inertia(b.inertia) for b in bodies]).reshape(len(bodies), 3, 3))
 
 
-def default_params(desc: Description) -> Params:
-    """The description's numbers as a traced parameter pytree (current default float dtype)."""
-    f = lambda v: jnp.asarray(v, dtype=float)
+def default_params(desc: Description, xp=jnp) -> Params:
+    """The description's numbers as a traced parameter pytree (current default float dtype;
+    ``xp=numpy`` gives float64 NumPy arrays, e.g. for exporters)."""
+    f = lambda v: xp.asarray(v, dtype=float)
     n_act = sum(j.actuated for leg in desc.legs for j in leg.joints)
     w = desc.baumgarte
     return Params(
-        legs=tuple(_chain_params(leg.joints, leg.bodies) for leg in desc.legs),
-        platform=_chain_params(desc.platform.joints, desc.platform.bodies),
+        legs=tuple(_chain_params(leg.joints, leg.bodies, xp) for leg in desc.legs),
+        platform=_chain_params(desc.platform.joints, desc.platform.bodies, xp),
         end=f([leg.end for leg in desc.legs]), anchor=f([leg.anchor for leg in desc.legs]),
         origin=f(desc.platform.origin), g=f(desc.g),
-        viscous=jnp.full((n_act,), desc.friction_viscous, dtype=float),
-        coulomb=jnp.full((n_act,), desc.friction_coulomb, dtype=float),
+        viscous=xp.full((n_act,), desc.friction_viscous, dtype=float),
+        coulomb=xp.full((n_act,), desc.friction_coulomb, dtype=float),
         v_s=f(desc.friction_velocity), alpha=f(w), beta=f(w), projection=f(1.0))
 
 
