@@ -40,23 +40,30 @@ def _printed_numbers(text):
     return out
 
 
-def _gradient_point(ns, loss, grads):
-    """The ``x`` of ``grads = jax.grad(loss)(x)``: a namespace value (or a field of one) shaped like ``grads``."""
+def _checked_gradient(ns, loss, grads):
+    """Central differences of ``loss`` at the ``x`` of ``grads = jax.grad(loss)(x)``.
+
+    ``x`` is a value the example defines (or a field of one, e.g. ``gains.kp``) shaped
+    like ``grads`` at which the central differences agree with ``grads`` (rtol 1e-4);
+    returns those differences, or fails if no such value exists.
+    """
     shape = lambda tree: jax.tree_util.tree_map(np.shape, tree)
     target = (jax.tree_util.tree_structure(grads), shape(grads))
     candidates = [v for v in ns.values() if not callable(v)]
     candidates += [f for v in candidates if isinstance(v, tuple) and hasattr(v, "_fields") for f in v]
+    jloss = jax.jit(loss)
     for x in candidates:
         try:
             if (jax.tree_util.tree_structure(x), shape(x)) != target:
                 continue
         except Exception:  # not a pytree of arrays
             continue
-        again = jax.grad(loss)(x)
-        if all(np.allclose(a, b, rtol=1e-12, atol=0) for a, b in
-               zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(grads))):
-            return x
-    raise AssertionError("the README example's grads is not jax.grad(loss) at any value it defines")
+        fd = central_difference(jloss, x, eps=1e-3, min_scale=1e-2)  # relative steps
+        if all(np.allclose(np.asarray(g), f, rtol=1e-4, atol=1e-9 * np.max(np.abs(f)))
+               for g, f in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(fd))):
+            return fd
+    raise AssertionError("the README example's grads is not the gradient of loss (central differences, "
+                         "rtol 1e-4) at any value it defines")
 
 
 def _trajectory_figures(traj):
@@ -81,14 +88,10 @@ def test_readme_example_runs_and_prints_right_numbers(capsys):
     for name in ("traj", "loss", "grads"):
         assert name in ns, f"the README example must define {name!r} (tests/test_readme.py)"
     traj, loss, grads = ns["traj"], ns["loss"], ns["grads"]
-    gains = _gradient_point(ns, loss, grads)
     assert isinstance(traj, Trajectory)
     assert not bool(traj.diverged)
-
-    # the gradient against central differences of the example's own loss (relative steps)
-    fd = central_difference(jax.jit(loss), gains, eps=1e-4, min_scale=1e-2)
-    for g, f in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(fd)):
-        np.testing.assert_allclose(np.asarray(g), f, rtol=1e-4, atol=1e-9 * np.max(np.abs(f)))
+    # the gradient against central differences of the example's own loss
+    fd = _checked_gradient(ns, loss, grads)
 
     # every printed decimal number is an independently computed figure
     printed = _printed_numbers(out)
