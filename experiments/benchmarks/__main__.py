@@ -18,7 +18,7 @@ throughput
     and process CPU time).
 gradient
     ``jax.value_and_grad`` of the tuning loss (``tuning.trainer.make_loss``:
-    scenario U, ``hclsmc_observer``, every gain tunable, mean risk) over its
+    scenario U, ``hclsmc_observer``, every design variable tunable, mean risk) over its
     forward evaluation, horizons 1k / 4k / 16k control steps, ``SimConfig.remat``
     None / "step" / "segment". Peak memory two ways: XLA's compiled memory
     analysis (``temp_size_in_bytes``: the buffers live during the call, besides

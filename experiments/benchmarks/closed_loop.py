@@ -84,7 +84,9 @@ def worker_gradient(spec: dict) -> dict:
     log(f"gradient: horizon {N} steps, remat={remat}, batch {B}, {spec['dtype']}")
     pr = _problem("ups_pu", "hclsmc_observer", N, remat=remat, sign_eps=0.01)
     batch = P.make_batch(pr, jax.random.PRNGKey(0), B, SamplerConfig())
-    theta = transforms.init_params(pr.base_gains, list(pr.base_gains._fields), pr.constraints)
+    # every design variable of the parameter map (issue #13: derived rates, not always the raw gains)
+    names = list(transforms.as_map(pr.base_gains, pr.constraints).from_gains(pr.base_gains))
+    theta = transforms.init_params(pr.base_gains, names, pr.constraints)
     norms = {k: 1.0 for k in objective.TERMS}
     loss = trainer.make_loss(pr, objective.LossWeights(), trainer.TrainConfig())
 

@@ -154,7 +154,7 @@ def render_table(m: dict) -> str:
               f"One scan step of the whole batch takes {_fmt(c['us_per_step'])} µs.", ""]
     if m["gradient"]:
         L += ["## Gradient cost of the tuning loss", "",
-              "value_and_grad of `tuning.trainer.make_loss` (scenario U, hclsmc_observer, all 13 gains) over the "
+              "value_and_grad of `tuning.trainer.make_loss` (scenario U, hclsmc_observer, every design variable) over the "
               "forward loss, batch " + str(m["gradient"][0]["batch"]) + f", {meta['args']['grad_dtype']}, "
               f"XLA_FLAGS='{m['gradient'][0].get('xla_flags', '')}'. "
               "Memory: XLA compiled memory analysis (temp buffers) and the peak RSS increase of the "
