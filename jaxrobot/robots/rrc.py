@@ -619,6 +619,26 @@ def health(params: Params, state: Array) -> results.Health:
     return results.Health(workspace=workspace, kinematics=unreachable | fk_bad, singular=singular)
 
 
+def check_path(params: Params, path, times) -> None:
+    """Raise ``ValueError`` at the first time the Cartesian path ``p_d(t) = path(t).y`` leaves a limb's
+    reach (|ρ_i| ∉ [|L1 − L2|, L1 + L2]), where :func:`inverse_kinematics` would clip cos θ_i2 and
+    silently return a stretched or folded arm as the reference. Concrete inputs (outside ``jit``);
+    ``times`` (T,) [s], e.g. the control instants of a scenario."""
+    times = np.asarray(times, dtype=float)
+    p = np.asarray(jax.vmap(lambda t: path(t).y)(jnp.asarray(times)))  # (T, 3)
+    if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+        raise ValueError(f"path must give finite platform positions (3,) at every time, got shape {p.shape[1:]}")
+    d = p[:, None, :] - E_ORIGINS[None]  # (T, 3 limbs, 3)
+    r = np.hypot(np.einsum("tij,ij->ti", d, A_AXES), np.einsum("tij,ij->ti", d, B_AXES))
+    L1, L2 = float(params.L1), float(params.L2)
+    bad = (r > L1 + L2) | (r < abs(L1 - L2))
+    if np.any(bad):
+        k, i = np.argwhere(bad)[0]
+        raise ValueError(f"reference point p_d(t={times[k]:.4g} s) = {p[k]} m is out of reach of limb {i + 1}: "
+                         f"|rho_{i + 1}| = {r[k, i]:.4g} m outside [{abs(L1 - L2):.4g}, {L1 + L2:.4g}] m "
+                         f"(the IK would clip cos theta_{i + 1}2 to a stretched/folded arm)")
+
+
 plant = Plant(
     dynamics=dynamics, output=output, control_model=reduced_model, init_state=init_state,
     extras=extras, project=project, health=health,
