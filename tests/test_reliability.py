@@ -609,3 +609,16 @@ def test_rrc_health_in_float32_flags_nothing_at_a_good_state():
     # and a state whose θ1 does not belong to its p is still caught in float32
     bad = state.at[0].add(0.05)
     assert bool(jax.jit(rrc.health)(params32, bad).kinematics)
+
+
+def test_rrc_unreachable_reference_is_refused_not_clipped():
+    sc_ok = rrc.scenario_r(horizon=0.2)
+    path_ok = sc_ok.reference.args[1]  # the Cartesian path inside the IK-mapped reference
+    t = np.arange(0.0, 5.0, 1e-3)
+    rrc.check_path(_RRC, path_ok, t)  # scenario R stays within reach over its 5 s
+    far = rrc.scenario_r(horizon=0.2, p_offset=(0.0, -0.04, 0.3)).reference.args[1]
+    with pytest.raises(ValueError, match=r"p_d\(t=0 s\).*out of reach of limb"):
+        rrc.check_path(_RRC, far, t)
+    # independent check of the claim: at that point the IK's θ2 is a clipped, stretched arm
+    q = np.asarray(rrc.inverse_kinematics(_RRC, jnp.asarray([0.0, -0.04, 0.3])))
+    assert np.max(np.abs(np.asarray(rrc.constraint_residual(_RRC, jnp.asarray(q))))) > 1e-3
