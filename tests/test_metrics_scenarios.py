@@ -124,14 +124,14 @@ def test_summary_reads_saturation_and_has_no_surface_without_s():
         def __getattr__(self, name):  # everything else from the base trajectory
             return getattr(self.base, name)
 
-    got = metrics.summarize(WithSaturation(tr, jnp.asarray(sat)))
+    got = jax.jit(metrics.summarize)(WithSaturation(tr, jnp.asarray(sat)))
     np.testing.assert_allclose(got.saturated_fraction, 4 / sat.size, rtol=1e-15)
     assert np.isnan(float(got.phase_neighbourhood))
     # batched with vmap: one Summary row per trajectory
     batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), _random_traj(2), _random_traj(3))
-    rows = jax.vmap(metrics.summarize)(batch)
+    rows = jax.jit(jax.vmap(metrics.summarize))(batch)
     assert rows.stable_max_error.shape == (2, 3) and rows.convergence_time.shape == (2, 2)
-    np.testing.assert_allclose(rows.peak_effort[1], metrics.summarize(_random_traj(3)).peak_effort, rtol=1e-15)
+    np.testing.assert_allclose(rows.peak_effort[1], np.abs(np.asarray(_random_traj(3).u)).max(axis=0), rtol=1e-15)
 
 
 def test_sinusoid_reference_derivatives_and_harmonic_disturbance():
