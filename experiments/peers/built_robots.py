@@ -43,7 +43,7 @@ def _gains(args) -> dict:
         half = e[len(e) // 2:]
         rows[name] = dict(stable_max_error=np.abs(half).max(0).tolist(), peak_u=float(np.abs(u).max()),
                           diverged=bool(tr.diverged), seconds=time.time() - t0)
-        print(f"{name:16s} max|e| {np.array2string(np.abs(half).max(0), precision=2)}  peak|u| "
+        print(f"{name:16s} max|e| {' '.join(f'{v:.2e}' for v in np.abs(half).max(0))}  peak|u| "
               f"{rows[name]['peak_u']:.1f} {spec.actuator_unit}  ({rows[name]['seconds']:.0f} s)", flush=True)
     return dict(robot=args.robot, scenario=spec.reference_scenario, horizon=scen.config.horizon,
                 coordinates=spec.coordinates, units=spec.coordinate_units, controllers=rows)
