@@ -144,7 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--alpha", type=at.fraction_in(0.0, 1.0, hi_open=True), default=0.9,
                    help="CVaR level α in [0, 1): mean of the worst (1 − α) of the batch; default %(default)s")
     g.add_argument("--sign-eps", type=NON_NEG, default=1e-3,
-                   help="tanh(s/ε) smoothing of sign() in the laws that have one, ε >= 0 [units of s]; "
+                   help="tanh(s/ε) smoothing of sign() in the laws that have one, ε >= 0 [units of the sliding "
+                        "variable s, e.g. m/s or rad]; "
                         "0 = exact sign; default %(default)s")
 
     g = p.add_argument_group("optimiser (Adam on θ; a log-scaled variable moves by ≈ lr × 100 %% per step)")
