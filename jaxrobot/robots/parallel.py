@@ -903,12 +903,22 @@ class Robot:
     # ---- plant ------------------------------------------------------------
 
     def plant(self) -> Plant:
-        """The plant protocol: screw route state (y, ẏ); U-K route state (q, q̇)."""
-        if self.route == "screw":
-            return Plant(dynamics=self._dyn_screw, output=self._out_screw, control_model=self.control_model,
-                         init_state=self._init_screw, extras=self._extras_screw)
-        return Plant(dynamics=self._dyn_uk, output=self._out_uk, control_model=self.control_model,
-                     init_state=self._init_uk, extras=self._extras_uk, project=self.project)
+        """The plant protocol: screw route state (y, ẏ); U-K route state (q, q̇).
+
+        Its functions are jitted entry points (built once per robot): a built robot's
+        dynamics is a deep autodiff graph, and eager calls (checks, tests) would otherwise
+        dispatch thousands of small operations; inside an outer ``jit``/``vmap`` they inline.
+        """
+        if "_plant" not in self.__dict__:
+            j = jax.jit
+            if self.route == "screw":
+                self._plant = Plant(dynamics=j(self._dyn_screw), output=self._out_screw,
+                                    control_model=j(self.control_model), init_state=self._init_screw,
+                                    extras=j(self._extras_screw))
+            else:
+                self._plant = Plant(dynamics=j(self._dyn_uk), output=self._out_uk, control_model=j(self.control_model),
+                                    init_state=j(self._init_uk), extras=j(self._extras_uk), project=j(self.project))
+        return self._plant
 
     def _dyn_screw(self, params, state, u, d):
         y, yd = state[:self.n], state[self.n:]
@@ -1111,13 +1121,14 @@ def rr_leg(name, axis, pivot, elbow, end, anchor, home=(0.0, 0.0), link_masses=(
 
 
 def spec_fields(robot: Robot) -> dict:
-    """RobotSpec fields every built robot shares (plant, params, kinematics, dynamics)."""
+    """RobotSpec fields every built robot shares (plant, params, kinematics, dynamics;
+    the functions jitted entry points, see :meth:`Robot.plant`)."""
     return dict(
         plant=robot.plant(),
         default_params=robot.default_params,
         scale_inertia=scale_inertia,
         coordinates=tuple(robot.desc.coordinate_names),
         coordinate_units=tuple(robot.desc.coordinate_units),
-        inverse_kinematics=robot.actuated_values,
-        forward_dynamics=robot.forward_dynamics,
+        inverse_kinematics=jax.jit(robot.actuated_values),
+        forward_dynamics=jax.jit(robot.forward_dynamics),
     )
