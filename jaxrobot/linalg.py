@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+import jax
 import jax.numpy as jnp
 
 Array = Any
@@ -107,31 +108,44 @@ def entries(A: Array) -> tuple:
     raise ValueError(f"entries: expected a vector or a matrix, got shape {A.shape}")
 
 
-def assemble(values: Sequence[Entry], shape: tuple | None = None, dtype=None) -> Array:
-    """``jnp.stack(values).reshape(shape)`` built from selects on an iota.
+def assemble(values: Sequence[Entry], shape: tuple | None = None, dtype=None, materialise: bool = False) -> Array:
+    """``jnp.stack(values).reshape(shape)`` for scalar entries, in one of two lowerings.
 
-    XLA:CPU stops sharing common subexpressions between the operands of a
-    concatenate inside a large fusion (cost exponential in the graph depth);
-    a select chain keeps it linear. Python numbers are broadcast to the dtype
-    of the traced entries (or ``dtype``).
+    XLA:CPU has no multi-output fusion: an array built from scalar expressions
+    inside one fusion re-evaluates entries' expression trees per output element,
+    and a plain stack (concatenate) inside a large fusion also loses common
+    subexpressions (cost exponential in the graph depth).
+
+    ``materialise=False`` (default): a select chain on an iota, which keeps the
+    cost linear in the depth (the 3UPS/PU dynamics were first written this way).
+    ``materialise=True``: an ``optimization_barrier`` first makes each entry one
+    (batch,) buffer computed once, then the stack is a copy. Better where many
+    consumers slice the result (a mass matrix read by the law, the observer and
+    a solve): 1.36× the robot-steps per CPU-second on the scenario-U closed loop
+    (batch 1024, float32), used by the 3UPS/PU; on the 3-RRC closed loop (FK
+    Newton loop, projection) the barriers made it ~50× slower, so it stays off
+    there (docs/results/performance.md). Python numbers are broadcast to the
+    dtype of the traced entries (or ``dtype``).
     """
-    n = len(values)
     traced = [v for v in values if not _is_static(v)]
     if dtype is None:
         dtype = jnp.result_type(*traced) if traced else jnp.result_type(float)
-    vals = [jnp.asarray(v, dtype) for v in values]
-    j = jnp.arange(n)
-    out = vals[-1]
-    for i in range(n - 2, -1, -1):
-        out = jnp.where(j == i, vals[i], out)
-    out = jnp.broadcast_to(out, (n,))
+    vals = tuple(jnp.asarray(v, dtype) for v in values)
+    if materialise:
+        out = jnp.stack(jax.lax.optimization_barrier(vals))
+    else:  # a select chain on an iota (a stack inside a big fusion lost CSE on XLA:CPU)
+        j = jnp.arange(len(vals))
+        out = vals[-1]
+        for i in range(len(vals) - 2, -1, -1):
+            out = jnp.where(j == i, vals[i], out)
+        out = jnp.broadcast_to(out, (len(vals),))
     return out if shape is None else out.reshape(shape)
 
 
-def assemble_matrix(rows: Rows, dtype=None) -> Array:
+def assemble_matrix(rows: Rows, dtype=None, materialise: bool = False) -> Array:
     """Nested entries (n rows of m) -> (n, m) array."""
     n, m = len(rows), len(rows[0])
-    return assemble([x for r in rows for x in r], (n, m), dtype)
+    return assemble([x for r in rows for x in r], (n, m), dtype, materialise)
 
 
 # --------------------------------------------------------------------------
@@ -202,10 +216,11 @@ def _check_square(A: Array, b: Array, what: str) -> None:
         raise ValueError(f"{what}: A must be (n, n) and b (n,) or (n, k), got A{A.shape} b{b.shape}")
 
 
-def _columns_to_array(cols, k, dtype):
+def _columns_to_array(cols, k, dtype, materialise=False):
     if k is None:
-        return assemble(cols, dtype=dtype)
-    return jnp.stack([assemble(c, dtype=dtype) for c in cols], axis=1)
+        return assemble(cols, dtype=dtype, materialise=materialise)
+    n = len(cols[0])
+    return assemble([cols[c][r] for r in range(n) for c in range(k)], (n, k), dtype, materialise)
 
 
 def solve_spd(A: Array, b: Array) -> Array:

@@ -153,7 +153,7 @@ def hclsmc(observer: bool = False, sign_eps: float | None = None, observer_subst
             d_hat = jnp.zeros_like(e)
         s = ed + g.lam1 * e + g.lam2 * state.integral
         R = double_hyperbolic(s, g.k1, g.alpha, g.k2, g.beta, g.p)
-        F = model.M @ (ref.ydd - g.lam1 * ed - g.lam2 * e - R) + model.h - d_hat
+        F = linalg.matvec(model.M, ref.ydd - g.lam1 * ed - g.lam2 * e - R) + model.h - d_hat
         u = linalg.solve(model.B, F)  # unrolled, no LAPACK call
         new_obs = obs_lib.record(ostate, model.M, model.h, F, obs.yd, model.B) if observer else ()
         gate = integration_gate(obs, e.dtype)

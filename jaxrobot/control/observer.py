@@ -103,7 +103,7 @@ def advance(gains: ObserverGains, state: ObserverState, yd: Array, dt: float, su
     ``u_applied`` (n_u,) the input the plant received over that period (None: the demanded one)."""
     h = state.active * (dt / substeps)
     z1, z2 = state.z1, state.z2
-    f0 = state.f0 if u_applied is None else state.gain_u @ u_applied - state.bias
+    f0 = state.f0 if u_applied is None else linalg.matvec(state.gain_u, u_applied) - state.bias
     for j in range(substeps):
         # ẏ at the start of sub-step j, linear between the two samples
         w = j / substeps
@@ -127,4 +127,4 @@ def record(state: ObserverState, M: Array, h: Array, F: Array, yd: Array, B: Arr
 
 def estimate(state: ObserverState, M: Array) -> Array:
     """Generalized-force estimate ``d̂ = M z2``, (n,)."""
-    return M @ state.z2
+    return linalg.matvec(M, state.z2)  # unrolled: a batch of tiny GEMVs is slow on XLA:CPU

@@ -42,8 +42,8 @@ structure-of-arrays form — vectors as three components (:class:`_V`), leg
 quantities as three per-leg values (:class:`_Legs`, vectorised over legs in
 notation, unrolled when traced) — so that under ``vmap`` everything is an
 elementwise loop over contiguous (batch,) arrays; (3, 3)-array code with
-reductions and broadcasts ran 5× slower. Outputs are assembled with selects,
-not ``jnp.stack`` (:func:`_assemble`).
+reductions and broadcasts ran 5× slower. Outputs are stacked from entries that
+are materialised first (:func:`_assemble`, :func:`jaxrobot.linalg.assemble`).
 
 Choices where MODELS.md is silent: a leg's angular velocity is taken
 perpendicular to the leg, ``ω_i = s_i × ṡ_i`` (its axial spin carries no energy since
@@ -248,21 +248,10 @@ _SIN_PHI_LEGS = _Legs(float(c) for c in _SIN_PHI)
 
 
 def _assemble(values, shape=None) -> Array:
-    """``jnp.stack(values).reshape(shape)`` for scalars, built from selects on an iota.
-
-    Why: when a large fused computation ends in a concatenate, XLA:CPU's fusion
-    emitters stop sharing common subexpressions between the concatenated
-    operands and the cost grows exponentially with the depth of the graph
-    (measured: 40× slower forward dynamics at batch 8192). A select chain keeps
-    the cost linear. Values are identical to ``jnp.stack``.
-    """
-    n = len(values)
-    j = jnp.arange(n)
-    out = values[-1]
-    for i in range(n - 2, -1, -1):
-        out = jnp.where(j == i, values[i], out)
-    out = jnp.broadcast_to(out, (n,))
-    return out if shape is None else out.reshape(shape)
+    """``jnp.stack(values).reshape(shape)`` for scalars, each materialised once
+    (:func:`jaxrobot.linalg.assemble`: XLA:CPU would otherwise re-evaluate every
+    entry's expression tree for each output element)."""
+    return linalg.assemble(values, shape, materialise=True)
 
 
 def _sum3(a) -> Array:
@@ -717,10 +706,12 @@ def control_model(params: Params, y: Array, yd: Array) -> ControlModel:
     """``M ÿ + h = Jᵀ u`` with ``h = C ẏ + G + Jᵀ c J ẏ`` (c = params.leg_friction)."""
     y, yd = _check_vec3("y", y), _check_vec3("yd", yd)
     k = _kin(params, y)
-    J = _jacobian_matrix(k)
-    h = -_assemble(_generalized_force(params, k, yd, None))
-    h = h + J.T @ (params.leg_friction * (J @ yd))
-    return ControlModel(M=_stack_sym(_mass_entries(params, k)), h=h, B=J.T)
+    Jz, Ja, Jb = _jacobian_rows(k)
+    Qz, Qa, Qb = _generalized_force(params, k, yd, None)
+    f = (Jz * yd[0] + Ja * yd[1] + Jb * yd[2]) * params.leg_friction  # c l̇, per leg
+    h = _assemble([_sum3(Jz * f) - Qz, _sum3(Ja * f) - Qa, _sum3(Jb * f) - Qb])
+    B = _assemble([v for i in range(3) for v in (Jz.v[i], Ja.v[i], Jb.v[i])], (3, 3)).T
+    return ControlModel(M=_stack_sym(_mass_entries(params, k)), h=h, B=B)
 
 
 def init_state(params: Params, y: Array, yd: Array) -> Array:
