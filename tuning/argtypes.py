@@ -23,7 +23,7 @@ import argparse
 import json
 import math
 import os
-from typing import Callable, Iterable, Optional, Sequence
+from typing import Any, Callable, Iterable, Optional, Sequence
 
 __all__ = [
     "InputFileError", "UsageError", "guard", "run_main", "load_json",
@@ -124,16 +124,14 @@ def fraction_in(lo: float = 0.0, hi: float = 1.0, lo_open: bool = False, hi_open
     return float_in(lo, hi, lo_open, hi_open)
 
 
-def float_list(n: Optional[int] = None, each: Optional[Callable[[str], float]] = None,
-               sep: str = ",") -> Callable[[str], tuple]:
-    """A comma-separated list of floats (exactly ``n`` if given), each checked by ``each``."""
-    each = each or finite_float
+def _list_of(each: Callable[[str], Any], what: str, n: Optional[int], sep: str) -> Callable[[str], tuple]:
+    """Parser of a ``sep``-separated list (exactly ``n`` entries if given), each parsed by ``each``."""
     count = f"{n} " if n else ""
 
     def parse(text: str) -> tuple:
         parts = [p.strip() for p in str(text).split(sep) if p.strip()]
         if not parts or (n is not None and len(parts) != n):
-            _fail(f"must be {count}comma-separated numbers", text)
+            _fail(f"must be {count}comma-separated {what}", text)
         out = []
         for p in parts:
             try:
@@ -142,26 +140,18 @@ def float_list(n: Optional[int] = None, each: Optional[Callable[[str], float]] =
                 raise argparse.ArgumentTypeError(f"entry {p!r} of {text!r}: {err}") from None
         return tuple(out)
 
-    return _named(parse, "float list")
+    return parse
+
+
+def float_list(n: Optional[int] = None, each: Optional[Callable[[str], float]] = None,
+               sep: str = ",") -> Callable[[str], tuple]:
+    """A comma-separated list of floats (exactly ``n`` if given), each checked by ``each``."""
+    return _named(_list_of(each or finite_float, "numbers", n, sep), "float list")
 
 
 def int_list(each: Optional[Callable[[str], int]] = None, sep: str = ",") -> Callable[[str], tuple]:
     """A comma-separated list of integers, each checked by ``each`` (default: >= 1)."""
-    each = each or positive_int
-
-    def parse(text: str) -> tuple:
-        parts = [p.strip() for p in str(text).split(sep) if p.strip()]
-        if not parts:
-            _fail("must be comma-separated integers", text)
-        out = []
-        for p in parts:
-            try:
-                out.append(each(p))
-            except argparse.ArgumentTypeError as err:
-                raise argparse.ArgumentTypeError(f"entry {p!r} of {text!r}: {err}") from None
-        return tuple(out)
-
-    return _named(parse, "int list")
+    return _named(_list_of(each or positive_int, "integers", None, sep), "int list")
 
 
 def float_range(lo: float = -math.inf, hi: float = math.inf, unit: str = "") -> Callable[[str], tuple]:
