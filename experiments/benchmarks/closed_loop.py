@@ -75,6 +75,7 @@ def worker_throughput(spec: dict) -> dict:
 
 def worker_gradient(spec: dict) -> dict:
     import jax
+    import jax.flatten_util
 
     from jaxrobot.scenarios import SamplerConfig
     from tuning import objective, trainer, transforms
@@ -94,7 +95,10 @@ def worker_gradient(spec: dict) -> dict:
         return loss(th, batch, norms)[0]
 
     out = dict(n_steps=N, remat=remat, batch=B, xla_flags=spec.get("xla_flags", ""))
-    for name, fn in (("forward", f), ("grad", jax.value_and_grad(f))):
+    rows = [("forward", f), ("grad", jax.value_and_grad(f))]
+    if remat is None:  # forward sensitivities (TrainConfig.grad_mode="forward") keep no tape: one row per horizon
+        rows.append(("grad_forward_mode", trainer.value_and_grad(lambda th: (f(th), ()), "forward")))
+    for name, fn in rows:
         compiled, info = compile_fn(fn, theta)
         log(f"  {name}: compiled in {info['trace_s'] + info['compile_s']:.1f} s")
         box = {}
@@ -108,6 +112,9 @@ def worker_gradient(spec: dict) -> dict:
         finite = bool(np.all([np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(value)]))
         out[name] = dict(**info, **t, rss=rss, finite=finite, hlo=hlo_counts(compiled))
     out["ratio"] = out["grad"]["wall_s"] / out["forward"]["wall_s"]
+    if "grad_forward_mode" in out:
+        out["ratio_forward_mode"] = out["grad_forward_mode"]["wall_s"] / out["forward"]["wall_s"]
+        out["n_parameters"] = int(jax.flatten_util.ravel_pytree(theta)[0].size)
     return out
 
 
