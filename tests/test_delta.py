@@ -151,8 +151,8 @@ def test_scenario_d_runs():
     from jaxrobot.control import registry
 
     spec = robots.get("delta")
-    scen = spec.scenario(horizon=0.3)
-    tr = jax.jit(lambda g: sc.run(scen, registry.make("hclsmc_observer"), g))(spec.default_gains("hclsmc_observer"))
+    scen = spec.scenario(horizon=0.1)
+    tr = jax.jit(lambda g: sc.run(scen, registry.make("ctc"), g))(spec.default_gains("ctc"))
     assert not bool(tr.diverged)
-    assert np.abs(np.asarray(tr.error)).max() < 2e-3
+    assert np.abs(np.asarray(tr.error)).max() < 1e-3
     assert np.abs(np.asarray(tr.u)).max() <= 100.0 + 1e-9

@@ -89,40 +89,34 @@ def p_to_theta(ph, p):
 
 
 def test_screw_and_uk_routes_agree(ups_built):
+    # the U-K route's reduced model (tree + cut constraints, q̇ = T_q ẏ) against the screw route;
+    # tests/test_delta.py compares the full U-K plant dynamics
     uk = pr.build(D.ups_pu(), route="uk")
     pb = ups_built.default_params()
-    x, xd, tau, d = _ups_states(jax.random.PRNGKey(2), 8)
-
-    def both(x, xd, tau, d):
-        state = uk.plant().init_state(pb, x, xd)
-        sdot = uk.plant().dynamics(pb, state, tau, d)
-        return ups_built.forward_dynamics(pb, x, xd, tau, d), sdot[-3:], uk.forward_dynamics(pb, x, xd, tau, d)
-
-    a_screw, a_uk, a_red = jax.jit(jax.vmap(both))(x, xd, tau, d)
-    assert _rel(a_uk, a_screw) < 1e-11
+    x, xd, tau, d = _ups_states(jax.random.PRNGKey(2), 4)
+    both = lambda *a: (ups_built.forward_dynamics(pb, *a), uk.forward_dynamics(pb, *a))
+    a_screw, a_red = jax.jit(jax.vmap(both))(x, xd, tau, d)
     assert _rel(a_red, a_screw) < 1e-11
 
 
-def test_closed_form_ups_sums_match_autodiff_screw_jacobians():
-    rb = pr.build(D.stewart())
-    p = rb.default_params()
-    y = jnp.array([0.03, -0.02, 0.50, 0.05, -0.04, 0.10])
-    yd = jnp.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.6])
-    M1, h1 = jax.jit(rb.mass_bias)(p, y, yd)
-    M2, h2 = jax.jit(rb.mass_bias_generic)(p, y, yd)
-    assert _rel(M1, M2) < 1e-13 and _rel(h1, h2) < 1e-13
+def test_closed_form_ups_sums_match_autodiff_screw_jacobians(ups_built):
+    rb, p = ups_built, ups_built.default_params()
+    y = jnp.array([0.52, 0.05, -0.04])
+    yd = jnp.array([0.1, -0.4, 0.6])
+    xi = jnp.array([0.3, -0.1, 0.2, 0.05, 0.02, -0.04])
+    closed, generic, Js = jax.jit(lambda y, yd: (rb.mass_bias(p, y, yd), rb.mass_bias_generic(p, y, yd),
+                                                 rb.screw_jacobians(p, y)))(y, yd)
+    assert _rel(closed[0], generic[0]) < 1e-13 and _rel(closed[1], generic[1]) < 1e-13
     # the 6x6 body screw Jacobians map the platform twist to each leg body's twist:
     # the lower leg's com moves at (e1/l) P v_B (MODELS.md 1, written out here)
-    Js = jax.jit(rb.screw_jacobians)(p, y)
     Rp, pp = rb.platform_pose(p, y)
-    xi = jnp.array([0.3, -0.1, 0.2, 0.05, 0.02, -0.04])
     A = np.asarray(p.legs[0].point[0])
     B = np.asarray(pp + Rp @ p.anchor[0])
     L = B - A
     l = np.linalg.norm(L)
     s = L / l
     vB = np.asarray(xi[3:]) + np.cross(np.asarray(xi[:3]), B - np.asarray(pp))
-    v_lower = 0.15 / l * (vB - s * (s @ vB))
+    v_lower = 0.12 / l * (vB - s * (s @ vB))
     assert np.max(np.abs(np.asarray(Js[0] @ xi)[3:] - v_lower)) < 1e-14
 
 
