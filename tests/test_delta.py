@@ -83,43 +83,34 @@ def test_matches_pinocchio_constrained_dynamics():
 UK = pr.build(delta.DESCRIPTION, route="uk")
 
 
-def test_screw_and_uk_routes_agree():
-    p = delta.default_params()
-    y = jnp.array([[0.1, -0.05, -1.0], [-0.2, 0.15, -0.85], [0.0, 0.3, -1.1]])
-    yd, u = jnp.array([[0.3, -0.2, 0.5]] * 3), jnp.array([[-20.0, 10.0, 35.0]] * 3)
-
-    def both(y, yd, u):
-        s = UK.plant().init_state(p, y, yd)
-        return ROBOT.forward_dynamics(p, y, yd, u), UK.plant().dynamics(p, s, u, 0 * u)[-3:]
-
-    a_screw, a_uk = jax.jit(jax.vmap(both))(y, yd, u)
-    assert _rel(a_uk, a_screw) < 1e-11
-
-
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _uk_run(s0, h, n):
-    """U-K plant under holding torques plus arm springs; Baumgarte + projection after each step."""
+    """U-K plant under holding torques plus arm springs; Baumgarte + projection after each step.
+    Also returns the U-K and the screw-route accelerations at the initial state."""
     p = delta.default_params()
-    P0 = s0[UK.n_q - 3:UK.n_q]
+    P0, Pd0 = s0[UK.n_q - 3:UK.n_q], s0[2 * UK.n_q - 3:]
     plant = UK.plant()
     u0 = ROBOT.inverse_dynamics(p, P0, jnp.zeros(3), jnp.zeros(3))
     q0 = ROBOT.actuated_values(p, P0)
     act = jnp.asarray(UK._act_idx())
-
-    def f(t, s):
-        return plant.dynamics(p, s, u0 - 200.0 * (s[act] - q0), jnp.zeros(3))
+    torque = lambda s: u0 - 200.0 * (s[act] - q0)
+    f = lambda t, s: plant.dynamics(p, s, torque(s), jnp.zeros(3))
 
     def step(s, _):
         s = plant.project(p, rk4_step_rolled(f, s, 0.0, h))
         return s, jnp.max(jnp.abs(UK.constraint_residual(p, s[:UK.n_q])))
 
-    return jax.lax.scan(step, s0, None, length=n)
+    sN, res = jax.lax.scan(step, s0, None, length=n)
+    a_uk = f(0.0, s0)[-3:]  # moving (Ṗ ≠ 0), holding torques
+    a_screw = ROBOT.forward_dynamics(p, P0, Pd0, torque(s0))
+    return sN, res, a_uk, a_screw
 
 
-def test_uk_loop_closure_over_10_s():
+def test_uk_route_agrees_and_keeps_the_loops_closed_over_10_s():
     p = delta.default_params()
     s0 = jax.jit(UK.plant().init_state)(p, jnp.array([0.05, -0.03, -0.95]), jnp.array([0.2, -0.1, 0.3]))
-    sN, res = _uk_run(s0, 5e-3, 2000)  # 10 s
+    sN, res, a_uk, a_screw = _uk_run(s0, 5e-3, 2000)  # 10 s
+    assert _rel(a_uk, a_screw) < 1e-11  # branch chains + U-K = screw route
     assert float(np.max(np.asarray(res))) <= 1e-10
     assert np.all(np.isfinite(np.asarray(sN)))
     y = np.asarray(sN[UK.n_q - 3:UK.n_q])
