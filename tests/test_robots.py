@@ -100,3 +100,23 @@ def test_reference_scenarios_are_those_of_models_md():
     np.testing.assert_allclose(q0[list(rrc.PLATFORM)], 0.0, atol=1e-15)  # home
     np.testing.assert_array_equal(qd0, 0.0)  # at rest
     assert float(r.plant_params.f_c) == 2.0 and float(r.model_params.f_c) == 0.0  # friction unknown to the model
+
+
+def test_rrc_forward_dynamics_matches_the_full_udwadia_kalaba_motion():
+    # θ̈1 of the reduced model in the actuated angles vs the actuated rows of q̈ from the
+    # nine-coordinate U-K motion (an independent route), friction on and off
+    from jaxrobot.robots import rrc
+
+    spec = robots.get("rrc")
+    key = jax.random.PRNGKey(7)
+    for k, params in enumerate((spec.default_params(), rrc.without_friction(spec.default_params()))):
+        kp, kv, ku = jax.random.split(jax.random.fold_in(key, k), 3)
+        p = jax.random.uniform(kp, (3,), minval=-0.05, maxval=0.05)
+        theta1 = rrc.inverse_kinematics(params, p)[jnp.array(rrc.ACTUATED)]
+        theta1d = jax.random.normal(kv, (3,)) * 0.5
+        tau = jax.random.normal(ku, (3,)) * 2.0
+        d = jnp.array([0.1, -0.2, 0.05])
+        state = rrc.init_state(params, theta1, theta1d)
+        qdd, _, _ = rrc.uk_dynamics(params, state[:9], state[9:], tau + d, friction=True)
+        ydd = spec.forward_dynamics(params, theta1, theta1d, tau, d)
+        np.testing.assert_allclose(ydd, qdd[jnp.array(rrc.ACTUATED)], rtol=1e-9, atol=1e-10)

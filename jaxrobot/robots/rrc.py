@@ -725,6 +725,14 @@ DEFAULT_GAINS = {
 }
 
 
+def reduced_forward_dynamics(params: Params, theta1: Array, theta1d: Array, tau: Array,
+                             d: Array | None = None) -> Array:
+    """``θ̈1 = M_r⁻¹ (τ + d − h_r)`` (3,) in the actuated angles, C-joint friction as ``params`` carry it."""
+    m = reduced_model(params, theta1, theta1d)
+    rhs = tau - m.h if d is None else tau + d - m.h
+    return linalg.solve_spd(m.M, rhs)
+
+
 def _actuated_ik(params: Params, p: Array) -> Array:
     """Driving angles θ1 (3,) of the platform position p (3,)."""
     return inverse_kinematics(params, p)[jnp.array(ACTUATED)]
@@ -751,5 +759,5 @@ SPEC = RobotSpec(
     effort_scale=1.0,
     gains=DEFAULT_GAINS,
     inverse_kinematics=_actuated_ik,
-    forward_dynamics=None,
+    forward_dynamics=reduced_forward_dynamics,
 )
