@@ -120,3 +120,12 @@ def test_rrc_forward_dynamics_matches_the_full_udwadia_kalaba_motion():
         qdd, _, _ = rrc.uk_dynamics(params, state[:9], state[9:], tau + d, friction=True)
         ydd = spec.forward_dynamics(params, theta1, theta1d, tau, d)
         np.testing.assert_allclose(ydd, qdd[jnp.array(rrc.ACTUATED)], rtol=1e-9, atol=1e-10)
+
+
+def test_rrc_scenario_refuses_an_unreachable_reference_or_start():
+    # regression: the IK clips cos θ_i2, so an unreachable p_d(t) used to become a stretched arm
+    spec = robots.get("rrc")
+    with pytest.raises(ValueError, match="out of reach of limb"):
+        spec.scenario(p_amplitude=(0.4, 0.04, 0.03), horizon=0.5)
+    with pytest.raises(ValueError, match="workspace"):
+        spec.scenario(p0=(0.5, 0.0, 0.0), horizon=0.1)

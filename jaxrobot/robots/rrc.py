@@ -680,6 +680,10 @@ def scenario_r(
     model_params = scale_inertia(without_friction(nominal), model_scale)
     if path is None:
         path = sc.sinusoid_reference(p_offset, p_amplitude, p_omega, p_phase)
+    # an unreachable reference point would be clipped silently by the IK inside jit: refuse it here
+    config = SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat, actuator=actuator)
+    check_path(plant_params, path, np.arange(config.n_steps) * dt)
+    check_position(plant_params, jnp.asarray(p0, dtype=float))
     q0 = inverse_kinematics(plant_params, jnp.asarray(p0, dtype=float))
     theta0 = q0[jnp.array(ACTUATED)]
     return sc.Scenario(
@@ -689,7 +693,7 @@ def scenario_r(
         state0=plant.init_state(plant_params, theta0, jnp.zeros(3)),
         reference=sc.mapped_reference(_actuated_ik, plant_params, path),
         disturbance=None,
-        config=SimConfig(dt=dt, substeps=substeps, horizon=horizon, remat=remat, actuator=actuator),
+        config=config,
     )
 
 
