@@ -186,12 +186,16 @@ def ldl_solve_entries(factor: tuple, b: Sequence[Entry]) -> tuple:
     return tuple(x)
 
 
+def _each_rhs(factor, B: Sequence, solve_one) -> tuple:
+    """``solve_one(factor, b)`` for one right-hand side (entries) or each of a tuple of them."""
+    if len(B) and isinstance(B[0], (tuple, list)):
+        return tuple(solve_one(factor, b) for b in B)
+    return solve_one(factor, B)
+
+
 def solve_spd_entries(A: Rows, B: Sequence) -> tuple:
     """``A⁻¹ b`` for each right-hand side: ``B`` is one vector (entries) or a tuple of them."""
-    factor = ldl_entries(A)
-    if len(B) and isinstance(B[0], (tuple, list)):
-        return tuple(ldl_solve_entries(factor, b) for b in B)
-    return ldl_solve_entries(factor, B)
+    return _each_rhs(ldl_entries(A), B, ldl_solve_entries)
 
 
 def cholesky_entries(A: Rows) -> tuple:
@@ -223,13 +227,17 @@ def _columns_to_array(cols, k, dtype, materialise=False):
     return assemble([cols[c][r] for r in range(n) for c in range(k)], (n, k), dtype, materialise)
 
 
+def _array_solve(solve_entries_fn, A: Array, b: Array, name: str) -> Array:
+    """Array front end of an entries solver: checks shapes, splits ``b`` into columns, reassembles."""
+    A, b = jnp.asarray(A), jnp.asarray(b)
+    _check_square(A, b, name)
+    cols, k = _vector_or_columns(b)
+    return _columns_to_array(solve_entries_fn(entries(A), cols), k, jnp.result_type(A, b))
+
+
 def solve_spd(A: Array, b: Array) -> Array:
     """``A⁻¹ b`` for SPD ``A`` (n, n), ``b`` (n,) or (n, k), by unrolled LDLᵀ."""
-    A, b = jnp.asarray(A), jnp.asarray(b)
-    _check_square(A, b, "solve_spd")
-    cols, k = _vector_or_columns(b)
-    dtype = jnp.result_type(A, b)
-    return _columns_to_array(solve_spd_entries(entries(A), cols), k, dtype)
+    return _array_solve(solve_spd_entries, A, b, "solve_spd")
 
 
 def cholesky(A: Array) -> Array:
@@ -325,19 +333,12 @@ def lu_solve_entries(factor: tuple, b: Sequence[Entry]) -> tuple:
 
 def solve_entries(A: Rows, B: Sequence) -> tuple:
     """``A⁻¹ b`` (general square A) for one right-hand side or a tuple of them."""
-    factor = lu_entries(A)
-    if len(B) and isinstance(B[0], (tuple, list)):
-        return tuple(lu_solve_entries(factor, b) for b in B)
-    return lu_solve_entries(factor, B)
+    return _each_rhs(lu_entries(A), B, lu_solve_entries)
 
 
 def solve(A: Array, b: Array) -> Array:
     """``A⁻¹ b`` for a general square ``A`` (n, n), ``b`` (n,) or (n, k): unrolled LU, partial pivoting."""
-    A, b = jnp.asarray(A), jnp.asarray(b)
-    _check_square(A, b, "solve")
-    cols, k = _vector_or_columns(b)
-    dtype = jnp.result_type(A, b)
-    return _columns_to_array(solve_entries(entries(A), cols), k, dtype)
+    return _array_solve(solve_entries, A, b, "solve")
 
 
 def matvec_entries(A: Rows, x: Sequence[Entry]) -> tuple:
