@@ -62,7 +62,7 @@ from experiments.benchmarks.tables import render_table, summarize
 from experiments.common import write_json
 from tuning import argtypes as at  # issue #16: argparse validators
 
-SECTIONS = ("throughput", "profile", "gradient", "mujoco", "pinocchio", "scipy")
+SECTIONS = ("throughput", "profile", "gradient", "mujoco", "pinocchio", "scipy", "stewart")
 
 
 def _workers() -> dict:
@@ -71,7 +71,16 @@ def _workers() -> dict:
 
     return dict(throughput=cl.worker_throughput, gradient=cl.worker_gradient, profile=cl.worker_profile,
                 mujoco=pe.worker_mujoco, open_loop=pe.worker_open_loop, pinocchio=pe.worker_pinocchio,
-                scipy=pe.worker_scipy)
+                scipy=pe.worker_scipy, stewart=_worker_stewart)
+
+
+def _worker_stewart(spec: dict) -> dict:
+    """The builder's Stewart platform beside Pinocchio and MuJoCo (experiments.peers.built_robots bench)."""
+    from types import SimpleNamespace
+
+    from experiments.peers import built_robots
+
+    return built_robots._bench(SimpleNamespace(batch=spec["batch"], steps=spec["n_steps"]))
 
 
 def run_worker(spec: dict) -> None:
@@ -181,6 +190,9 @@ def plan(args) -> list:
     if "scipy" in sections:
         specs.append(dict(task="scipy", dtype="float64", horizon=args.scipy_horizon, xla_flags=args.xla_flags,
                           repeats=min(args.repeats, 3), budget_s=args.budget))
+    if "stewart" in sections:
+        specs.append(dict(task="stewart", dtype="float64", batch=16 if args.quick else 256,
+                          n_steps=50 if args.quick else 500, **common))
     if "gradient" in sections:
         for N in _ints(args.grad_horizons):
             for remat in args.grad_remat.split(","):

@@ -8,7 +8,7 @@ import numpy as np
 def summarize(results: list, meta: dict) -> dict:
     """Group raw worker results and compute the ratios to the peers."""
     m = dict(meta=meta, throughput=[], gradient=[], mujoco=None, open_loop_float32=None, pinocchio=None,
-             scipy=None, profile=None, failures=[])
+             scipy=None, profile=None, stewart=None, failures=[])
     for r in results:
         spec = r.get("spec", {})
         if not r.get("ok"):
@@ -31,7 +31,7 @@ def summarize(results: list, meta: dict) -> dict:
             m["mujoco"] = {k: v for k, v in r.items() if k not in ("spec", "ok")}
         elif task == "open_loop":
             m["open_loop_float32"] = r["ours_open_loop"]
-        elif task in ("pinocchio", "scipy", "profile"):
+        elif task in ("pinocchio", "scipy", "profile", "stewart"):
             m[task] = {k: v for k, v in r.items() if k not in ("spec", "ok")}
     # ratios to MuJoCo at the same batch size (our closed loop and our open loop vs its open loop)
     mj = {row["batch"]: row["steps_per_s"] for row in (m["mujoco"] or {}).get("rollout", [])}
@@ -219,6 +219,18 @@ def render_table(m: dict) -> str:
               "|---:|---:|---:|---:|",
               f"| {_fmt(sp['scipy']['wall_s'])} | {_fmt(sp['ours']['wall_s'])} | {_fmt(sp['ratio'])} | "
               f"{_fmt(d[0])}, {_fmt(d[1])}, {_fmt(d[2])} |", ""]
+    st = m.get("stewart")
+    if st:
+        L += [f"## Stewart–Gough 6-UPS (built by jaxrobot.robots.parallel), float64, batch {st['batch']}", "",
+              "Forward dynamics per state: ours under vmap, Pinocchio `constraintDynamics` and MuJoCo `mj_forward` "
+              "on the exported MJCF one state at a time (their CPU loops). Simulation: our closed loop "
+              "(scenario S, CTC) against MuJoCo's open-loop `mj_step`.", "",
+              "| | ours | Pinocchio | MuJoCo |", "|---|---:|---:|---:|",
+              f"| forward dynamics [µs per state] | {_fmt(st['ours_forward_per_state_us'])} "
+              f"(batch 1: {_fmt(st['ours_forward_single_us'])}) | {_fmt(st.get('pinocchio_forward_per_state_us'))} | "
+              f"{_fmt(st.get('mujoco_forward_per_state_us'))} |",
+              f"| simulation [steps/s] | {_fmt(st['ours_closed_loop_robot_steps_per_s'])} (closed loop) | — | "
+              f"{_fmt(st.get('mujoco_open_loop_steps_per_s'))} (open loop) |", ""]
     if m["targets"]:
         L += ["## Targets", "", "| target | measured | met | measured / target |", "|---|---:|---|---:|"]
         for t in m["targets"]:
