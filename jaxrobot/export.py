@@ -12,15 +12,19 @@ Joint ``ref`` = the home value, so ``qpos`` equals the description's joint value
 Loops: each ``S`` cut is an equality ``connect`` between the site at the leg's end
 and the site at the platform point (3 rows). A ``("C", axis)`` cut (the leg's end on
 the line through the anchor along ``axis``, platform frame; rotation about it free)
-is a massless *sleeve*: a child body of the platform with a ``slide`` joint along
+is a *sleeve*: a (non-rotating) child body of the platform with a ``slide`` joint along
 ``axis`` (``qpos`` = the signed offset ``s`` of the leg's end from the anchor along
 the axis, ``ref`` its home value), whose site is ``connect``-ed to the leg's end:
 ``end = B + s R_p axis``, the description's two rows plus one for ``s``, exact (no
 redundant rows, unlike a hinge + slide sleeve welded to the platform, whose two
 rotation rows vanish identically when the leg axes are parallel to the cut axis).
-The sleeve gets mass 1e-9 kg (MuJoCo rejects massless moving bodies); the platform
-keeps the description's mass (sleeves included, as in MODELS.md §2). Its qpos
-follow the platform chain's (:func:`sleeve_index`, :func:`sleeve_state`); C-joint
+The sleeve's site moves with the leg's end, so a point mass on it is a point mass at
+the end of the leg's last link: the sleeve borrows ``m_s`` (up to a quarter of that
+link's mass) from the link, whose remaining mass, com and inertia keep the link's
+total ones (:func:`_split_end_mass`, exact). A near-massless sleeve would not do:
+MuJoCo scales a constraint's softness ``R`` by the bodies' inverse weights, so 1e-9 kg
+would make the loop give way almost entirely. The sleeves' qpos follow the platform
+chain's (:func:`sleeve_index`; :func:`sleeve_state` gives consistent values). C-joint
 friction is not part of the description and not exported. Actuators: a motor
 (gear 1) on every actuated joint (``ctrl[:n_act]``: the actuator forces or torques
 ``u``) and one on every platform-chain joint (``ctrl[n_act:]``: the generalized
@@ -31,6 +35,11 @@ MuJoCo needs a positive inertia along every rotating axis: zero principal values
 (a rod's axial inertia) become ``axial_eps``. Equality constraints are soft in
 MuJoCo; the solver settings make them stiff (Newton, tolerance 1e-12,
 ``solref = (2·timestep, 1)``, ``solimp = (0.9999, 0.9999, 0.001)``).
+
+CLI names: a robot whose module has a ``DESCRIPTION`` (stewart, delta), or a
+hand-written robot by its builder twin in ``robots/descriptions.py`` (``rrc`` and
+``rrc_built``: :func:`~jaxrobot.robots.descriptions.rrc`; ``ups_pu``, ``ups_pu_built``),
+which leaves out the hand-written robot's friction (e.g. the 3-RRC's C-joint friction).
 
 This CLI module is the one place in ``jaxrobot`` that writes a file (``--out``).
 """

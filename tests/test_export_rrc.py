@@ -52,6 +52,10 @@ def _set_state(m, data, p, q, qd, u):
 def test_structure_and_cli(model):
     assert model.nq == 3 + 3 + 3 * 2 and model.neq == 3  # platform, sleeves, legs; one connect per leg
     assert model.nu == 6
+    p = rrc.default_params()  # the sleeves' mass is lent by the links: the total is the robot's
+    total = float(p.mp + 3 * (p.m1 + p.m2))
+    assert abs(model.body_mass.sum() - total) < 1e-8 * total
+    assert np.all(model.body_mass[[model.body(f"limb{i}_sleeve").id for i in (1, 2, 3)]] > 0.01)
     with pytest.raises(SystemExit):
         export.main(["linear"])  # not built from a description: a clear CLI error
 
