@@ -288,7 +288,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxrobot.export", description=__doc__.splitlines()[0])
     ap.add_argument("robot", help="a robot built from a description (stewart, delta) or a hand-written one "
                     "with a builder twin (rrc, ups_pu: their descriptions in robots/descriptions.py, "
-                    "without the hand-written C-joint friction)")
+                    "without the hand-written robots' friction)")
     ap.add_argument("--out", default=None, help="write to this file instead of stdout")
     ap.add_argument("--timestep", type=float, default=1e-4, help="MuJoCo time step [s] (> 0)")
     args = ap.parse_args(argv)
