@@ -31,6 +31,7 @@ from jaxrobot.control import registry
 from jaxrobot.control.base import Reference
 from jaxrobot.plant import Plant
 from jaxrobot.robots import linear, rrc, ups_pu
+from jaxrobot.scenarios import sinusoid_reference
 from jaxrobot.sim import SimConfig, check_config, check_simulation, simulate
 
 CASES = collections.Counter()  # generated cases per property test (printed by test_zz_case_count)
@@ -616,9 +617,11 @@ def test_rrc_unreachable_reference_is_refused_not_clipped():
     path_ok = sc_ok.reference.args[1]  # the Cartesian path inside the IK-mapped reference
     t = np.arange(0.0, 5.0, 1e-3)
     rrc.check_path(_RRC, path_ok, t)  # scenario R stays within reach over its 5 s
-    far = rrc.scenario_r(horizon=0.2, p_offset=(0.0, -0.04, 0.3)).reference.args[1]
+    far = sinusoid_reference((0.0, -0.04, 0.3), (0.04, 0.04, 0.03), (np.pi, np.pi, 2 * np.pi), (0.0, np.pi / 2, 0.0))
     with pytest.raises(ValueError, match=r"p_d\(t=0 s\).*out of reach of limb"):
         rrc.check_path(_RRC, far, t)
+    with pytest.raises(ValueError, match=r"p_d\(t=0 s\).*out of reach of limb"):  # scenario R checks its path
+        rrc.scenario_r(horizon=0.2, p_offset=(0.0, -0.04, 0.3))
     # independent check of the claim: at that point the IK's θ2 is a clipped, stretched arm
     q = np.asarray(rrc.inverse_kinematics(_RRC, jnp.asarray([0.0, -0.04, 0.3])))
     assert np.max(np.abs(np.asarray(rrc.constraint_residual(_RRC, jnp.asarray(q))))) > 1e-3
