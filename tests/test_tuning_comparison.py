@@ -24,7 +24,9 @@ def test_methods_share_the_loss_and_respect_the_budget():
     budget, B = 40, batch.state0.shape[0]
     rs = tc.run_random_search(theta0, f, f, budget, B, 0.5, 0, log)
     cm = tc.run_cma(theta0, f, f, budget, B, 0.5, 0, log)
-    gr = tc.run_gradient(compiled, theta0, batch, norms, f, budget, B, ratio, log)
+    # a fixed cost ratio: the measured one is wall-clock and varies with the machine's load (under
+    # parallel test workers it once left the gradient method no affordable step)
+    gr = tc.run_gradient(compiled, theta0, batch, norms, f, budget, B, 3.0, log)
     for curve in (rs, cm, gr):
         r, v = np.array(curve).T
         assert r.max() <= budget + 1e-9 and np.all(np.diff(r) >= 0)
