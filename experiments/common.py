@@ -16,7 +16,7 @@ import numpy as np
 from tuning.report import write_json
 from tuning.trainer import fingerprint as run_hash
 
-__all__ = ["json_float", "json_list", "sci", "write_json", "write_table", "actuator_json", "run_hash", "pyplot", "to_numpy"]
+__all__ = ["json_float", "json_list", "sci", "write_json", "write_table", "actuator_json", "run_hash", "pyplot", "to_numpy", "add_run_options", "command_line"]
 
 
 def json_float(x):
@@ -72,3 +72,25 @@ def pyplot():
 
 def to_numpy(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
+
+
+def add_run_options(parser, *, horizon: float, scenario: str, out: str, docs: str) -> None:
+    """The options every reproduction shares: ``--horizon --dt --substeps --out --docs
+    --no-actuator-limits`` (validated argparse-style by :mod:`tuning.argtypes`)."""
+    from tuning import argtypes as at
+
+    parser.add_argument("--horizon", type=at.finite_positive_float, default=horizon,
+                        help=f"simulated time [s] (scenario {scenario}: {horizon:g})")
+    parser.add_argument("--dt", type=at.finite_positive_float, default=1e-3, help="control period [s]")
+    parser.add_argument("--substeps", type=at.positive_int, default=1, help="RK4 steps per control period")
+    parser.add_argument("--out", type=at.output_dir, default=out)
+    parser.add_argument("--docs", action="store_true", help=f"also write the table(s) into {docs}")
+    parser.add_argument("--no-actuator-limits", action="store_true",
+                        help="simulate without the drives' limits (the numbers of the runs before issue #13)")
+
+
+def command_line(prog: str, argv=None) -> str:
+    """The command that reproduces this run (for the docs pages)."""
+    import sys
+
+    return " ".join([prog, *(sys.argv[1:] if argv is None else argv)])

@@ -138,3 +138,11 @@ def test_angle_torque_residual_metrics_against_numpy(run):
         r_np = max(np.abs(np_residual(qk)).max() for qk in q)
         assert r_np <= m["max_constraint_residual"] * (1 + 1e-9) + 1e-15
         assert m["max_constraint_residual"] < 1e-12  # projection keeps the sampled states on φ = 0
+
+
+def test_a_horizon_inside_the_reaching_phase_is_refused_before_compiling(capsys):
+    # regression: --horizon 0.05 (< REACHING_END) crashed on an empty max() after the whole simulation
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--configs", "ctc", "--horizon", "0.05", "--no-figures", "--out", "/tmp/_unused"])
+    assert err.value.code == 2
+    assert "reaching phase" in capsys.readouterr().err

@@ -161,3 +161,16 @@ def test_docs_page_names_its_command(tmp_path, monkeypatch):
     text = page.read_text()
     assert text.startswith("# Scenario U") and "`python -m experiments.ups_pu_comparison --docs -x`" in text
     assert text.endswith("| a | b |\n")
+
+
+def test_force_figure_of_a_run_shorter_than_its_steady_window(tmp_path):
+    # regression: a horizon < 0.3 s left the figure's y-range an empty min() (ValueError)
+    from types import SimpleNamespace
+
+    from experiments.ups_pu_comparison import figures
+
+    t = np.linspace(0.0, 0.05, 51)
+    tr = SimpleNamespace(t=t, u=np.column_stack([np.sin(10 * t) + k for k in range(3)]))
+    path = tmp_path / "forces.png"
+    figures.fig_forces({"ctc": tr}, str(path), "short run")
+    assert path.stat().st_size > 0

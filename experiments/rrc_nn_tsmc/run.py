@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import sys
 import time
 
 import jax
@@ -14,6 +13,7 @@ import numpy as np
 
 from experiments.common import json_float as _f, json_list as _l
 from experiments.common import actuator_json as _actuator_json, to_numpy as _np, write_json as _write_json
+from experiments.common import add_run_options, command_line
 from experiments.rrc_nn_tsmc import tables
 from experiments.rrc_nn_tsmc.definitions import (CONFIGS, DEFINITIONS, HF_CUTOFF, PRIMARY, REACHING_END, ROBOT,
                                                  SEED_REPORTED, SIGN_EPS)
@@ -257,18 +257,15 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m experiments.rrc_nn_tsmc",
                                 description="seed 001's NN-TSMC simulation on scenario R (3-RRC)")
     p.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
-    p.add_argument("--horizon", type=at.finite_positive_float, default=5.0, help="simulated time [s] (scenario R: 5)")
-    p.add_argument("--dt", type=at.finite_positive_float, default=1e-3, help="control period [s]")
-    p.add_argument("--substeps", type=at.positive_int, default=1, help="RK4 steps per control period")
+    add_run_options(p, horizon=5.0, scenario="R", out=os.path.join("results", "rrc_nn_tsmc"), docs=tables.DOCS)
     p.add_argument("--sign-eps", type=at.finite_positive_float, default=SIGN_EPS, help="ε of tanh(s/ε) in the non-exact runs")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "rrc_nn_tsmc"))
-    p.add_argument("--docs", action="store_true", help=f"also write the table into {tables.DOCS}")
-    p.add_argument("--no-actuator-limits", action="store_true",
-                   help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     args = p.parse_args(argv)
     at.check_horizon(p, args.horizon, args.dt)
-    command = " ".join(["python -m experiments.rrc_nn_tsmc", *(sys.argv[1:] if argv is None else argv)])
+    if args.horizon <= REACHING_END:  # the torque and chattering metrics start there
+        p.error(f"argument --horizon: must exceed the end of the reaching phase ({REACHING_END:g} s), "
+                f"got {args.horizon:g}")
+    command = command_line("python -m experiments.rrc_nn_tsmc", argv)
     jax.config.update("jax_enable_x64", True)
     log = lambda s: print(s, flush=True)
     log(f"scenario R, {args.horizon:g} s, configurations: {', '.join(args.configs)}")

@@ -128,7 +128,7 @@ def fig_forces(trajs: dict, path: str, title: str) -> None:
             ax.plot(tr.t, tr.u[:, i], lw=0.8, label=f"leg {i + 1}")
         ax.set_title(f"{name} (peak {np.max(np.abs(tr.u)):.0f} N)")
         # the t = 0 demand dwarfs the rest: scale to t ≥ 0.3 s so the steady forces stay readable
-        steady = tr.u[tr.t >= 0.3]
+        steady = tr.u[tr.t >= 0.3] if tr.t[-1] > 0.3 else tr.u  # (a horizon shorter than 0.3 s: all of it)
         lo, hi = steady.min(), steady.max()
         pad = 0.3 * (hi - lo) + 1.0
         ax.set_ylim(lo - pad, hi + pad)

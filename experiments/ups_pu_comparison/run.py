@@ -6,7 +6,6 @@ import argparse
 import functools
 import math
 import os
-import sys
 import time
 
 import jax
@@ -15,6 +14,7 @@ import numpy as np
 
 from experiments.common import json_float as _f, json_list as _l, sci as _e
 from experiments.common import actuator_json as _actuator_json, to_numpy as _np, write_json as _write_json
+from experiments.common import add_run_options, command_line
 from experiments.ups_pu_comparison import figures as figures_mod
 from experiments.ups_pu_comparison import tables
 from experiments.ups_pu_comparison.tables import fmt_time
@@ -214,20 +214,14 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m experiments.ups_pu_comparison",
                                 description="seed 000's controller comparison on scenario U (3UPS/PU)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS))
-    p.add_argument("--horizon", type=at.finite_positive_float, default=4.0, help="simulated time [s] (scenario U: 4)")
-    p.add_argument("--dt", type=at.finite_positive_float, default=1e-3, help="control period [s]")
-    p.add_argument("--substeps", type=at.positive_int, default=1, help="RK4 steps per control period")
+    add_run_options(p, horizon=4.0, scenario="U", out=os.path.join("results", "ups_pu_comparison"), docs=tables.DOCS)
     p.add_argument("--noise-y", type=at.non_negative_float, nargs=3, default=list(DEFAULT_NOISE_Y), metavar=("Z", "ALPHA", "BETA"),
                    help="std of the position measurement noise [m rad rad]; rates by backward difference")
     p.add_argument("--no-noise", action="store_true", help="skip the run with measurement noise")
     p.add_argument("--noise-seed", type=at.non_negative_int, default=0)
-    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "ups_pu_comparison"))
-    p.add_argument("--docs", action="store_true", help=f"also write the tables into {tables.DOCS}")
-    p.add_argument("--no-actuator-limits", action="store_true",
-                   help="simulate without the drives' limits (the numbers of the runs before issue #13)")
     args = p.parse_args(argv)
     at.check_horizon(p, args.horizon, args.dt)
-    command = " ".join(["python -m experiments.ups_pu_comparison", *(sys.argv[1:] if argv is None else argv)])
+    command = command_line("python -m experiments.ups_pu_comparison", argv)
     jax.config.update("jax_enable_x64", True)
     log = lambda s: print(s, flush=True)
     log(f"scenario U, {args.horizon:g} s, controllers: {', '.join(args.controllers)}")
