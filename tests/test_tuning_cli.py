@@ -162,3 +162,37 @@ def test_nonfinite_gradients_counted_as_skipped_then_applied():
     assert (state.skipped, state.nonfinite_applied) == (5, 3)
     assert float(gains.kp[0]) == 3.0  # the best iterate is the finite start, not a NaN one
     assert math.isnan(state.history[-1])
+
+
+def test_grad_mode_forward_gives_the_reverse_run_and_is_recorded(first_run, tmp_path):
+    # forward sensitivities (one jvp per parameter) and reverse mode are two independent ways to the
+    # same gradient: the two runs take the same Adam steps to round-off
+    out = tmp_path / "fwd"
+    assert cli.main(TINY + ["--out", str(out), "--grad-mode", "forward"]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    m = json.loads((out / "metrics.json").read_text())
+    assert cfg["grad_mode"] == "forward" and m["grad_mode"] == "forward"
+    assert json.loads((first_run / "metrics.json").read_text())["grad_mode"] == "reverse"
+    a = json.loads((first_run / "tuned_gains.json").read_text())["gains"]
+    b = json.loads((out / "tuned_gains.json").read_text())["gains"]
+    for k in a:
+        np.testing.assert_allclose(b[k], a[k], rtol=1e-9, atol=1e-12)
+    ha, hb = json.loads((first_run / "metrics.json").read_text())["loss_history"], m["loss_history"]
+    # the second iterate is where the gradient shows (the step moved the loss by > 10 %)
+    assert abs(ha[1] - ha[0]) > 0.1 * abs(ha[0])
+    np.testing.assert_allclose(hb, ha, rtol=1e-9)
+
+
+def test_build_setup_is_the_cli_rules():
+    # the shared set-up resolves the robot's defaults and the drive limits, as main() uses them
+    args = cli.build_parser().parse_args(["--robot", "linear_limited", "--controller", "ctc", "--horizon", "0.1"])
+    s = cli.build_setup(args)
+    assert args.weights == cli.DEFAULT_WEIGHTS["ups_pu"] and s.weights == cli.parse_weights(args.weights)
+    assert s.train_problem.scenario.config.actuator.limit == (LIMIT,) * 3
+    assert s.sampler.noise_std == ((1e-4,) * 3, (1e-3,) * 3) and s.sampler.initial_error == 0.01
+    assert s.cfg.grad_mode == "reverse" and s.ood_problem is not None
+    train, heldout = cli.make_batches(s, 0, 2, 3)
+    assert train.state0.shape[0] == 2 and heldout["in_distribution"][1].state0.shape[0] == 3
+    args = cli.build_parser().parse_args(["--robot", "linear_limited", "--controller", "ctc", "--tune", "nope"])
+    with pytest.raises(ValueError, match="argument --tune: unknown gain 'nope'"):
+        cli.build_setup(args)

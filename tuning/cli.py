@@ -20,6 +20,7 @@ import math
 import os
 import sys
 import time
+from typing import Any, NamedTuple, Optional
 
 from tuning import argtypes as at
 
@@ -148,12 +149,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "variable s, e.g. m/s or rad]; "
                         "0 = exact sign; default %(default)s")
 
-    g = p.add_argument_group("optimiser (Adam on θ; a log-scaled variable moves by ≈ lr × 100 %% per step)")
+    g = p.add_argument_group("optimiser (Adam on θ; a log-scaled variable moves by ≈ lr × 100 % per step)")
     g.add_argument("--iterations", type=at.positive_int, default=30, help="gradient steps, >= 1; default %(default)s")
     g.add_argument("--lr", type=POSITIVE_FLOAT, default=0.05, help="initial step size, finite > 0; default %(default)s")
     g.add_argument("--decay", type=at.float_in(0.0, 1.0, lo_open=True), default=0.3,
                    help="final/initial step size of the cosine schedule, in (0, 1]; default %(default)s")
     g.add_argument("--clip", type=POSITIVE_FLOAT, default=1.0, help="gradient global-norm clip, > 0; default %(default)s")
+    g.add_argument("--grad-mode", default="reverse", choices=["reverse", "forward"],
+                   help="how the gradient through the closed loop is computed: 'reverse' = jax.value_and_grad "
+                        "(one backward sweep; cost independent of the number of parameters), 'forward' = forward "
+                        "sensitivities (one jvp per scalar parameter, batched; no tape, --remat ignored; cheaper "
+                        "with few parameters). Same gradient to round-off; default %(default)s")
     g.add_argument("--seed", type=at.non_negative_int, default=0,
                    help="PRNG seed of the training and held-out samples; default %(default)s")
 
@@ -245,30 +251,49 @@ def show_variables(problem) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = _apply_config(parser, argv)
+class Setup(NamedTuple):
+    """Everything that decides what a tuning run optimises (the CLI's rules, resolved).
 
-    import jax
+    train_problem / eval_problem / ood_problem: the robot's scenarios with the drive of the
+    command line (spec actuator limits by default) and the design-variable map (hard bounds);
+    ood_problem is None when the robot has no held-out scenario. sampler / ood_sampler: the
+    noisy training family at the Monte-Carlo levels and the out-of-distribution family.
+    """
 
-    if not args.float32:
-        jax.config.update("jax_enable_x64", True)
-    enable_compilation_cache(args.cache_dir)
+    spec: Any
+    train_problem: Any
+    eval_problem: Any
+    ood_problem: Any
+    tunable: list
+    weights: Any
+    sampler: Any
+    ood_sampler: Any
+    cfg: Any
+    sign_eps: Optional[float]
 
-    import numpy as np
 
+def build_setup(args: argparse.Namespace) -> Setup:
+    """The problems, design variables, loss weights, samplers and optimiser settings of parsed
+    ``python -m tuning`` options (one definition, shared by the CLI and
+    ``experiments.tuning_comparison`` so their rules cannot drift).
+
+    Fills the robot's defaults into ``args`` (``weights``, ``noise_y``, ``noise_yd``,
+    ``initial_error``) so that config.json states every number. Raises
+    :class:`tuning.argtypes.UsageError` naming the option on a command line that makes no sense.
+    """
     from jaxrobot import robots
     from jaxrobot.control import registry
     from jaxrobot.scenarios import SamplerConfig, check_sampler
     from jaxrobot.sim import Actuator, check_config
-    from tuning import objective, problem as P, report, trainer, transforms
+    from tuning import problem as P, trainer, transforms
 
     spec = robots.get(args.robot)
     if args.controller not in registry.CONTROLLERS:
-        parser.error(f"argument --controller: unknown controller {args.controller!r}; known: {sorted(registry.CONTROLLERS)}")
+        raise at.UsageError(f"argument --controller: unknown controller {args.controller!r}; known: "
+                            f"{sorted(registry.CONTROLLERS)}")
     if args.controller not in spec.gains:
-        parser.error(f"argument --controller: {args.controller!r} has no hand-tuned gains for robot "
-                     f"{args.robot!r}; it has: {list(spec.gains)}")
+        raise at.UsageError(f"argument --controller: {args.controller!r} has no hand-tuned gains for robot "
+                            f"{args.robot!r}; it has: {list(spec.gains)}")
     args.weights = args.weights or DEFAULT_WEIGHTS.get(args.robot, DEFAULT_WEIGHTS["ups_pu"])
     weights = parse_weights(args.weights)
     sign_eps = None if args.sign_eps == 0 else args.sign_eps
@@ -290,26 +315,21 @@ def main(argv=None) -> int:
         sc_kwargs["horizon"] = args.horizon
     train_kwargs = dict(sc_kwargs, horizon=args.train_horizon) if args.train_horizon else sc_kwargs
     try:
-        eval_problem = with_drive(P.named_problem(args.robot, args.controller, sign_eps=sign_eps,
-                                                  scenario_kwargs=sc_kwargs))
-        train_problem = with_drive(P.named_problem(args.robot, args.controller, sign_eps=sign_eps,
-                                                   scenario_kwargs=train_kwargs))
+        named = functools.partial(P.named_problem, args.robot, args.controller, sign_eps=sign_eps)
+        eval_problem = with_drive(named(scenario_kwargs=sc_kwargs))
+        train_problem = with_drive(named(scenario_kwargs=train_kwargs))
         ood_problem = None
         if spec.heldout_scenario:
-            ood_problem = with_drive(P.named_problem(args.robot, args.controller, sign_eps=sign_eps,
-                                                     scenario_kwargs=sc_kwargs, scenario=spec.heldout_scenario))
+            ood_problem = with_drive(named(scenario_kwargs=sc_kwargs, scenario=spec.heldout_scenario))
         for pr in (eval_problem, train_problem):
             check_config(pr.scenario.config)
     except ValueError as err:
-        parser.error(str(err))
-    if args.show_variables:
-        print(show_variables(train_problem))
-        return 0
+        raise at.UsageError(str(err)) from None
     tunable = [s for s in args.tune.split(",") if s] or list(train_problem.tunable)
     try:
         transforms.check_tunable(train_problem.base_gains, tunable, train_problem.constraints)
     except ValueError as err:
-        parser.error(f"argument --tune: {err}")
+        raise at.UsageError(f"argument --tune: {err}") from None
 
     n = spec.n
     # the robot's defaults, resolved into the run's config (config.json states every number)
@@ -317,21 +337,66 @@ def main(argv=None) -> int:
     args.noise_yd = float(spec.noise_std[1]) if args.noise_yd is None else args.noise_yd
     args.initial_error = float(spec.initial_error) if args.initial_error is None else args.initial_error
     noise = ((args.noise_y,) * n, (args.noise_yd,) * n)
-    init_err = args.initial_error
     sampler = SamplerConfig(amplitude_scale=tuple(args.amplitude), omega_range=tuple(args.omega),
-                            mismatch=args.mismatch, initial_error=init_err, noise_std=noise)
+                            mismatch=args.mismatch, initial_error=args.initial_error, noise_std=noise)
     T = eval_problem.scenario.config.horizon
     ood_sampler = sampler._replace(omega_range=tuple(args.ood_omega), harmonics=args.ood_harmonics,
                                    steps=args.ood_steps, step_window=(0.1 * T, 0.9 * T))
     cfg = trainer.TrainConfig(iterations=args.iterations, learning_rate=args.lr, decay=args.decay,
                               clip_norm=args.clip, risk=args.risk, alpha=args.alpha,
-                              checkpoint_every=args.checkpoint_every)
+                              checkpoint_every=args.checkpoint_every, grad_mode=args.grad_mode)
     try:
         check_sampler(sampler)
         check_sampler(ood_sampler)
         trainer.check_train_config(cfg)
     except ValueError as err:
+        raise at.UsageError(str(err)) from None
+    return Setup(spec, train_problem, eval_problem, ood_problem, tunable, weights, sampler, ood_sampler, cfg,
+                 sign_eps)
+
+
+def make_batches(setup: Setup, seed: int, batch: int, eval_batch: int):
+    """``(train_batch, {"in_distribution": (problem, batch), "out_of_distribution": ...})`` drawn from
+    ``PRNGKey(seed)`` exactly as the CLI draws them (one split into train / in / out keys)."""
+    import jax
+
+    from tuning import problem as P
+
+    k_train, k_id, k_ood = jax.random.split(jax.random.PRNGKey(seed), 3)
+    train_batch = P.make_batch(setup.train_problem, k_train, batch, setup.sampler)
+    heldout = {"in_distribution": (setup.eval_problem, P.make_batch(setup.eval_problem, k_id, eval_batch,
+                                                                     setup.sampler))}
+    if setup.ood_problem is not None:
+        heldout["out_of_distribution"] = (setup.ood_problem, P.make_batch(setup.ood_problem, k_ood, eval_batch,
+                                                                           setup.ood_sampler))
+    return train_batch, heldout
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = _apply_config(parser, argv)
+
+    import jax
+
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache(args.cache_dir)
+
+    import numpy as np
+
+    from tuning import problem as P, report, trainer, transforms
+
+    try:
+        setup = build_setup(args)
+    except at.UsageError as err:
         parser.error(str(err))
+    if args.show_variables:
+        print(show_variables(setup.train_problem))
+        return 0
+    spec, weights, cfg, tunable = setup.spec, setup.weights, setup.cfg, setup.tunable
+    train_problem, eval_problem, ood_problem = setup.train_problem, setup.eval_problem, setup.ood_problem
+    sampler, ood_sampler, sign_eps = setup.sampler, setup.ood_sampler, setup.sign_eps
+    n = spec.n
 
     config = resolved_config(args)
     description = dict(config, tunable=tunable)
@@ -349,11 +414,7 @@ def main(argv=None) -> int:
           flush=True)
 
     t_start = time.perf_counter()
-    k_train, k_id, k_ood = jax.random.split(jax.random.PRNGKey(args.seed), 3)
-    train_batch = P.make_batch(train_problem, k_train, args.batch, sampler)
-    heldout = {"in_distribution": (eval_problem, P.make_batch(eval_problem, k_id, args.eval_batch, sampler))}
-    if ood_problem is not None:
-        heldout["out_of_distribution"] = (ood_problem, P.make_batch(ood_problem, k_ood, args.eval_batch, ood_sampler))
+    train_batch, heldout = make_batches(setup, args.seed, args.batch, args.eval_batch)
 
     print("evaluating the hand-tuned gains on the held-out sets ...", flush=True)
     # one compiled rollout per held-out set, shared by the before and after evaluations
@@ -401,6 +462,7 @@ def main(argv=None) -> int:
         rollouts=int(state.step * args.batch),
         rollouts_forward_equivalent=None if ratio is None else float(state.step * args.batch * ratio),
         iteration_cost_over_forward=ratio,
+        grad_mode=cfg.grad_mode,
         gradients=dict(iterations=state.step, skipped_nonfinite=state.skipped,
                        applied_nonfinite=state.nonfinite_applied,
                        finite=state.step - state.skipped - state.nonfinite_applied),
