@@ -1,37 +1,210 @@
-"""The black-box comparison machinery on the linear plant (tiny budgets)."""
-import jax.numpy as jnp
+"""experiments.tuning_comparison: budgets, training-loss selection, the metrics layout, resume,
+on the linear robot (tiny horizon) and on synthetic oracles."""
+import importlib.util
+import json
+import os
+
+import jax
+
 import numpy as np
+import pytest
 
-from experiments import tuning_comparison as tc
-from pdutil import linear_batch, linear_problem
-from tuning import objective, trainer
+from experiments.tuning_comparison import methods as M
+from experiments.tuning_comparison import problems as PR
+from experiments.tuning_comparison import run as R
+from jaxrobot import robots
+from jaxrobot.robots import linear
+from jaxrobot.sim import Actuator
+
+LIMIT = 2.0
 
 
-def test_methods_share_the_loss_and_respect_the_budget():
-    prob, batch = linear_problem(horizon=1.0), linear_batch()
-    weights = objective.LossWeights(ise=1.0, stable=1.0, effort=0.01)
-    compiled = tc.Compiled(prob, weights, lr=0.1, iterations=10)
-    theta0 = {"kp": jnp.zeros(1), "kd": jnp.zeros(1)}
-    norms = compiled.norms(theta0, batch)
-    # The same normalisation as the tuner's.
-    ref = trainer.term_norms(prob, weights, batch, theta0)
+def _scenario(**kw):
+    sc = linear._reference_scenario(amplitude=0.1, omega=2.0, **kw)
+    return sc._replace(config=sc.config._replace(actuator=Actuator(limit=(LIMIT,) * 3)))
+
+
+robots.register(linear.SPEC._replace(
+    name="linear_tc", scenarios={"sine": _scenario}, actuator_limit=(LIMIT,) * 3,
+    disturbance_amplitude=(0.2, 0.2, 0.2), noise_std=(1e-4, 1e-3), initial_error=0.01), overwrite=True)
+PR.PROBLEMS["tiny_linear"] = PR.ContestProblem("linear_tc", "ctc", "", "reverse", "linear robot, CTC poles")
+
+
+# --------------------------------------------------------------------------
+# Synthetic oracles: f(x) = |x − a|² on training, |x − b|² held out.
+
+
+def _oracles(a, calls):
+    def many(X):
+        calls.append(len(X))
+        return np.sum((np.asarray(X) - a) ** 2, axis=1), np.zeros(len(X))
+
+    def one(x):
+        return float(np.sum((x - a) ** 2)), 0
+
+    def vg(x):
+        return (float(np.sum((x - a) ** 2)), 0), 2 * (x - a)
+
+    return many, one, vg
+
+
+@pytest.mark.parametrize("method", list(M.METHODS))
+def test_every_method_respects_the_budget_and_keeps_the_training_best(method):
+    a = np.array([0.5, -0.3, 0.2, 0.0])
+    lo, hi = np.full(4, -1.0), np.array([1.0, 1.0, 1.0, 0.0])  # the last variable starts on its upper bound
+    calls = []
+    many, one, vg = _oracles(a, calls)
+    x0 = np.zeros(4)
+    rec = M.Recorder(100, 4, 2.5, x0, float(np.sum(a ** 2)), many, one, vg)
+    kw = {} if method == "gradient" else dict(chunk=6)
+    M.METHODS[method](rec, lo, hi, 0, **kw)
+    assert rec.cost <= 100 + 1e-9
+    costs = [c for c, _, _ in rec.trail]
+    f = [v for _, v, _ in rec.trail]
+    assert costs[0] == 0 and np.all(np.diff(costs) >= 0) and np.all(np.diff(f) < 0)
+    for _, v, x in rec.trail:  # every incumbent is inside the box and its value is its training loss
+        assert np.all(x >= lo) and np.all(x <= hi)
+        assert v == pytest.approx(np.sum((x - a) ** 2), rel=1e-12)
+    assert rec.best_f < (0.9 if method == "random_search" else 0.5) * np.sum(a ** 2)  # every method improves
+    if method == "gradient":
+        # the quadratic is solved: projected L-BFGS reaches the box-constrained minimiser
+        np.testing.assert_allclose(rec.best_x, np.clip(a, lo, hi), atol=1e-6)
+        assert rec.counts["gradients"] >= 2
+    else:
+        assert all(k == 6 for k in calls)  # one call per chunk of 6 candidates
+        assert rec.counts["evaluations"] == 100 // 4
+
+
+def test_budget_is_charged_per_rollout_and_refused_beyond():
+    calls = []
+    many, one, vg = _oracles(np.ones(2), calls)
+    rec = M.Recorder(30, 4, 3.0, np.zeros(2), 2.0, many, one, vg)
+    rec.value_and_grad(np.zeros(2))  # 12
+    rec.one(np.zeros(2))  # 16
+    f = rec.many(np.zeros((5, 2)))  # 3 of the 5 rows are affordable: 28
+    assert len(f) == 3 and rec.cost == 28
+    with pytest.raises(M.OutOfBudget):
+        rec.one(np.zeros(2))
+    assert rec.counts == dict(evaluations=5, gradients=1, nonfinite=0, diverged=0, nonfinite_gradients=0)
+
+
+def test_nonfinite_and_diverged_evaluations_are_counted_never_incumbents():
+    def many(X):
+        return np.array([np.nan, 0.5, np.inf, 2.0]), np.array([0, 1, 0, 0])
+
+    rec = M.Recorder(100, 1, 1.0, np.zeros(1), 1.0, many, None)
+    rec.many(np.arange(4.0)[:, None])
+    assert rec.counts["nonfinite"] == 2 and rec.counts["diverged"] == 1
+    assert rec.best_f == 0.5 and rec.best_x[0] == 1.0
+
+
+def test_reported_heldout_is_the_training_selected_incumbents_not_the_lowest_heldout():
+    # Regression: the old comparison reported min over the held-out losses of all incumbents
+    # (selection on held-out data). Training improves 3 -> 2 -> 1 while held-out goes 2 -> 0.5 -> 4:
+    # after the whole budget the incumbent is the last one, its held-out loss is 4.
+    curve = [(0.0, 3.0, 2.0), (10.0, 2.0, 0.5), (20.0, 1.0, 4.0)]
+    assert M.value_at(curve, 25) == 4.0 and M.value_at(curve, 15) == 0.5 and M.value_at(curve, 5) == 2.0
+    old_rule = min(h for _, _, h in curve)
+    assert old_rule == 0.5 != M.value_at(curve, 25)
+    results = {"a": {0: dict(curve=curve)}, "b": {0: dict(curve=[(0.0, 3.0, 2.0), (20.0, 2.5, 1.0)])}}
+    s = R.summarise_problem(results, [15.0, 25.0], 1)
+    assert s["budgets"]["25"]["methods"]["a"]["best_heldout_loss"] == 4.0
+    assert s["budgets"]["15"]["methods"]["a"]["best_heldout_loss"] == 0.5
+    # the 10 % target is 1.1 × the best held-out any incumbent reached on the seed (0.5)
+    assert s["target_10pct"] == [pytest.approx(0.55)]
+    assert s["budgets"]["25"]["methods"]["a"]["rollouts_to_10pct"] == 10.0
+    assert s["budgets"]["25"]["methods"]["b"]["rollouts_to_10pct"] is None
+    # end to end through the recorder: the held-out oracle anti-correlates with training
+    a, b = np.array([1.0]), np.array([-1.0])
+    many, one, vg = _oracles(a, [])
+    rec = M.Recorder(40, 1, 1.0, np.zeros(1), 1.0, many, one, vg)
+    M.gradient(rec, np.full(1, -5.0), np.full(1, 5.0), 0)
+    c = M.heldout_curve(rec.trail, lambda X: np.sum((np.asarray(X) - b) ** 2, axis=1), 3)
+    assert [h for _, _, h in c] == pytest.approx([np.sum((x - b) ** 2) for _, _, x in rec.trail])
+    assert M.value_at(c, 40) == pytest.approx(4.0, rel=1e-6) and c[0][2] == 1.0  # worse than the start
+
+
+def test_rollouts_to_within():
+    curve = [(0.0, 5.0, 3.0), (4.0, 4.0, 2.0), (8.0, 3.0, 1.0)]
+    assert M.rollouts_to_within(curve, 1.05) == 8.0
+    assert M.rollouts_to_within(curve, 1.05, budget=6) is None
+    assert M.rollouts_to_within(curve, 0.5) is None
+    assert M.rollouts_to_within(curve, 3.0) == 0.0
+
+
+# --------------------------------------------------------------------------
+# The linear robot through the CLI's set-up.
+
+
+def test_compiled_losses_are_the_tuners(tmp_path):
+    from tuning import trainer, transforms
+
+    setup, argv = PR.build(PR.PROBLEMS["tiny_linear"], horizon=0.1, batch=2, eval_batch=3)
+    assert "--horizon" in argv and setup.train_problem.scenario.config.actuator.limit == (LIMIT,) * 3
+    comp = PR.Compiled(setup.train_problem, setup.eval_problem, setup.tunable, setup.weights, setup.cfg)
+    from tuning import cli
+
+    tr, ho = cli.make_batches(setup, 0, 2, 3)
+    norms = comp.norms(tr)
+    theta0 = transforms.init_params(setup.train_problem.base_gains, setup.tunable, setup.train_problem.constraints)
+    ref = trainer.term_norms(setup.train_problem, setup.weights, tr, theta0)
     for k in ref:
         np.testing.assert_allclose(float(norms[k]), ref[k], rtol=1e-12)
-    f = lambda th: compiled.loss(th, batch, norms)[0]
-    ratio, tf, tg = tc.measure_gradient_cost(compiled, theta0, batch, norms, repeats=2)
-    assert ratio > 0 and tf > 0 and tg > 0
-    log = lambda s: None
-    budget, B = 40, batch.state0.shape[0]
-    rs = tc.run_random_search(theta0, f, f, budget, B, 0.5, 0, log)
-    cm = tc.run_cma(theta0, f, f, budget, B, 0.5, 0, log)
-    # a fixed cost ratio: the measured one is wall-clock and varies with the machine's load (under
-    # parallel test workers it once left the gradient method no affordable step)
-    gr = tc.run_gradient(compiled, theta0, batch, norms, f, budget, B, 3.0, log)
-    for curve in (rs, cm, gr):
-        r, v = np.array(curve).T
-        assert r.max() <= budget + 1e-9 and np.all(np.diff(r) >= 0)
-        assert v[-1] <= v[0] + 1e-12  # incumbents never get worse
-    # Starting gains (kp = 3, kd = 1) are far from optimal: every method improves on them.
-    assert min(v for _, v in gr) < 0.99 * gr[0][1]
-    assert tc.rollouts_to_within([(4, 2.0), (8, 1.0)], 1.05) == 8
-    assert tc.rollouts_to_within([(4, 2.0)], 1.0) is None
+    # the box is the design map's: ω ≤ 0.2/dt (log θ), the start ω0 = ... inside
+    assert comp.n_parameters == 3 and np.all(comp.lo < 0) and np.all(comp.hi > 0)
+    X = comp.x0 + np.array([[0.0] * 3, [0.3] * 3, [-0.2, 0.1, 0.0]])
+    f, _ = comp.many(X, tr, norms)
+    loss = jax.jit(trainer.make_loss(setup.train_problem, setup.weights, setup.cfg))
+    for x, fx in zip(X, np.asarray(f)):
+        direct = float(loss(comp.unravel(x), tr, norms)[0])
+        np.testing.assert_allclose(fx, direct, rtol=1e-12)
+    (v, _), g = comp.value_and_grad(X[1], tr, norms)
+    np.testing.assert_allclose(float(v), float(f[1]), rtol=1e-12)
+    h = 1e-6  # central differences of the same loss, one component
+    e = np.array([h, 0, 0])
+    fd = (float(comp.one(X[1] + e, tr, norms)[0]) - float(comp.one(X[1] - e, tr, norms)[0])) / (2 * h)
+    np.testing.assert_allclose(float(g[0]), fd, rtol=1e-5)
+    t = PR.measure_ratio(comp, tr, norms, repeats=2)
+    assert t["ratio"] > 0 and t["forward_s"] > 0
+
+
+TINY = ["--problems", "tiny_linear", "--budget", "60", "--read-offs", "30", "--seeds", "2", "--horizon", "0.1",
+        "--batch", "2", "--eval-batch", "3", "--cache-dir", ""]
+
+
+def test_main_writes_the_metrics_layout_and_resume_skips_finished_runs(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "tc"
+    assert R.main(TINY + ["--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    methods = ["gradient", "cma_es", "random_search", "tpe"]  # optuna installed: the TPE path runs
+    if importlib.util.find_spec("optuna") is None:
+        methods.remove("tpe")
+    p = m["problems"]["tiny_linear"]
+    assert p["n_parameters"] == 3 and set(p["budgets"]) == {"30", "60"}
+    for B in ("30", "60"):
+        for meth in methods:
+            e = p["budgets"][B]["methods"][meth]
+            assert set(e) >= {"best_heldout_loss", "rollouts_to_10pct", "per_seed"}
+            assert len(e["per_seed"]["best_heldout_loss"]) == 2 and len(e["per_seed"]["rollouts_to_10pct"]) == 2
+    assert set(m["methods"]) == set(methods) and "rollouts_to_10pct" in m["methods"]["gradient"]
+    assert m["default_problem"] == "tiny_linear" and m["default_budget"] == 60
+    for meth in methods:
+        for curve in p["curves"][meth]:
+            assert curve[-1][0] <= 60 and curve[0][0] == 0
+        assert len(p["failures"][meth]["evaluations"]) == 2
+    assert len(p["gradient_cost"]["ratio_per_seed"]) == 2
+    assert os.path.exists(out / "loss_vs_rollouts_tiny_linear.png") and os.path.exists(out / "table.md")
+    assert len(os.listdir(out / "runs" / "tiny_linear")) == 2 * len(methods)
+    capsys.readouterr()
+
+    # a rerun with the same options computes nothing: every method would raise if called
+    def boom(*a, **k):
+        raise AssertionError("a finished run was recomputed")
+
+    monkeypatch.setattr(M, "METHODS", {k: boom for k in M.METHODS})
+    assert R.main(TINY + ["--out", str(out)]) == 0
+    assert capsys.readouterr().out.count("done earlier") == 2 * len(methods)
+    assert json.loads((out / "metrics.json").read_text())["problems"]["tiny_linear"]["budgets"] == p["budgets"]
+    # other options (here the budget) change the run hash: the runs are redone
+    with pytest.raises(AssertionError, match="recomputed"):
+        R.main(TINY + ["--out", str(out), "--budget", "50", "--read-offs", "30"])

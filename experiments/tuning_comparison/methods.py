@@ -1,0 +1,287 @@
+"""The four tuning methods on one shared budget-keeping :class:`Recorder`.
+
+A method sees the training loss only, through the recorder, which charges every call in
+forward-rollout equivalents (``B`` per evaluation of a candidate on the batch, ``B · r`` per
+value-and-gradient), refuses a call the budget cannot pay for, and keeps the incumbent: the
+point with the lowest finite TRAINING loss evaluated so far. The held-out loss of each
+incumbent is computed afterwards (:func:`heldout_curve`) and never seen by a method.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Callable, Optional
+
+import numpy as np
+
+BAD = 1e6  # the value a black-box method is told for a non-finite loss (never an incumbent)
+
+
+class OutOfBudget(Exception):
+    """The next evaluation would spend more than the budget."""
+
+
+class Recorder:
+    """Budget, cost counter, failure counts and the incumbent trail of one (method, seed) run.
+
+    ``many(X) -> (losses (K,), n_diverged (K,))``, ``one(x) -> (loss, n_diverged)`` and
+    ``value_and_grad(x) -> ((loss, n_diverged), g)`` are the training-loss oracles (numpy in and
+    out); ``x0`` the start with its known training loss ``f0`` (the incumbent at cost 0).
+    """
+
+    def __init__(self, budget: float, batch: int, ratio: float, x0, f0: float,
+                 many: Callable, one: Callable, value_and_grad: Optional[Callable] = None):
+        self.budget, self.batch, self.ratio = float(budget), int(batch), float(ratio)
+        self._many, self._one, self._vg = many, one, value_and_grad
+        self.cost = 0.0
+        self.best_f, self.best_x = float(f0), np.array(x0, dtype=float)
+        self.trail = [(0.0, float(f0), self.best_x.copy())]  # (cost, training loss, x) per new incumbent
+        self.counts = dict(evaluations=0, gradients=0, nonfinite=0, diverged=0, nonfinite_gradients=0)
+
+    def affordable(self, cost: float) -> bool:
+        return self.cost + cost <= self.budget * (1 + 1e-12)
+
+    def _charge(self, cost: float) -> None:
+        if not self.affordable(cost):
+            raise OutOfBudget
+        self.cost += cost
+
+    def _note(self, xs, fs, n_div) -> np.ndarray:
+        fs = np.asarray(fs, dtype=float).reshape(-1)
+        n_div = np.asarray(n_div).reshape(-1)
+        finite = np.isfinite(fs)
+        self.counts["evaluations"] += fs.size
+        self.counts["nonfinite"] += int((~finite).sum())
+        self.counts["diverged"] += int((n_div > 0).sum())
+        if finite.any():
+            i = int(np.argmin(np.where(finite, fs, np.inf)))
+            if fs[i] < self.best_f:
+                self.best_f, self.best_x = float(fs[i]), np.array(xs[i], dtype=float)
+                self.trail.append((self.cost, self.best_f, self.best_x.copy()))
+        return np.where(finite, fs, np.inf)
+
+    def many(self, X) -> np.ndarray:
+        """Training losses of the rows of X (+inf where non-finite); raises OutOfBudget when not
+        even one row is affordable, evaluates only the affordable rows otherwise."""
+        X = np.asarray(X, dtype=float)
+        k = min(len(X), int(math.floor((self.budget - self.cost) / self.batch + 1e-9)))
+        if k <= 0:
+            raise OutOfBudget
+        f, d = self._many(X)  # one call for the whole chunk (its shape is compiled once)
+        f, d = np.asarray(f)[:k], np.asarray(d)[:k]
+        self._charge(k * self.batch)
+        return self._note(X[:k], f, d)
+
+    def one(self, x) -> float:
+        self._charge(self.batch)
+        f, d = self._one(np.asarray(x, dtype=float))
+        return float(self._note(np.asarray(x, dtype=float)[None], [f], [d])[0])
+
+    def value_and_grad(self, x):
+        self._charge(self.batch * self.ratio)
+        (f, d), g = self._vg(np.asarray(x, dtype=float))
+        g = np.asarray(g, dtype=float)
+        self.counts["gradients"] += 1
+        if not np.all(np.isfinite(g)):
+            self.counts["nonfinite_gradients"] += 1
+        return float(self._note(np.asarray(x, dtype=float)[None], [f], [d])[0]), g
+
+
+# --------------------------------------------------------------------------
+# Methods: each takes (recorder, lo, hi, seed, options) and runs until the budget is spent.
+
+
+def _clip(x, lo, hi):
+    return np.clip(x, lo, hi)
+
+
+def _two_loop(g, pairs):
+    """−H g of L-BFGS (Nocedal & Wright alg. 7.4) from the stored (s, y) pairs, H₀ = sᵀy/yᵀy I."""
+    q = g.copy()
+    alphas = []
+    for s, y in reversed(pairs):
+        a = (s @ q) / (y @ s)
+        alphas.append(a)
+        q -= a * y
+    s, y = pairs[-1]
+    q *= (s @ y) / (y @ y)
+    for (s, y), a in zip(pairs, reversed(alphas)):
+        b = (y @ q) / (y @ s)
+        q += (a - b) * s
+    return -q
+
+
+def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int = 10, c1: float = 1e-4,
+             max_step: float = 1.0, max_trials: int = 12, info: Optional[dict] = None) -> None:
+    """Projected L-BFGS with Armijo backtracking on the training loss (see the package docstring).
+
+    Active set: a variable at a bound whose negative gradient points out of the box is held
+    (its gradient component and step are zero), so the quasi-Newton direction is computed on
+    the free variables only. A line search that fails on a quasi-Newton direction resets the
+    memory and retries along the scaled steepest descent; one that fails on that ends the run
+    (a stationary point of the projected problem within the trial resolution).
+    """
+    info = info if info is not None else {}
+    info.update(iterations=0, line_search_trials=0, resets=0, stop="budget")
+    eps = 1e-12
+    x = _clip(rec.best_x.copy(), lo, hi)
+    try:
+        f, g = rec.value_and_grad(x)
+        pairs = []
+        while True:
+            g = np.where(np.isfinite(g), g, 0.0)
+            held = ((x <= lo + eps) & (g > 0)) | ((x >= hi - eps) & (g < 0))
+            gf = np.where(held, 0.0, g)
+            if not np.any(gf) or not np.isfinite(f):
+                info["stop"] = "stationary" if np.isfinite(f) else "nonfinite"
+                return
+            d = _two_loop(gf, pairs) if pairs else None
+            if d is not None:
+                d = np.where(held, 0.0, d)
+            if d is None or gf @ d >= 0:
+                pairs = []
+                d = -gf * (sigma / np.max(np.abs(gf)))
+            scale = np.max(np.abs(d))
+            if scale > max_step:
+                d = d * (max_step / scale)
+            t, accepted = 1.0, False
+            for _ in range(max_trials):
+                x_new = _clip(x + t * d, lo, hi)
+                f_new = rec.one(x_new)
+                info["line_search_trials"] += 1
+                if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
+                    accepted = True
+                    break
+                t *= 0.5
+            if not accepted:
+                if not pairs:
+                    info["stop"] = "line search failed"
+                    return
+                pairs = []
+                info["resets"] += 1
+                continue
+            f_next, g_next = rec.value_and_grad(x_new)
+            s, y = x_new - x, np.where(np.isfinite(g_next), g_next, 0.0) - g
+            if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
+                pairs = (pairs + [(s, y)])[-memory:]
+            x, f, g = x_new, f_next, g_next
+            info["iterations"] += 1
+    except OutOfBudget:
+        return
+
+
+def popsize(n_parameters: int) -> int:
+    """CMA-ES's default population 4 + ⌊3 ln P⌋ (also the chunk of the other black-box methods)."""
+    return 4 + int(3 * math.log(n_parameters))
+
+
+def random_search(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, chunk: int = 8,
+                  info: Optional[dict] = None) -> None:
+    """θ = P(x0 + σ·N(0, I)), i.i.d., ``chunk`` candidates per call."""
+    rng = np.random.default_rng(seed)
+    x0 = rec.trail[0][2]
+    try:
+        while True:
+            rec.many(_clip(x0 + sigma * rng.standard_normal((chunk, x0.size)), lo, hi))
+    except OutOfBudget:
+        return
+
+
+def cma_es(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, chunk: int = 8,
+           info: Optional[dict] = None) -> None:
+    """``cma.CMAEvolutionStrategy`` from the start with σ₀ = σ; told f(P(x)) + ‖x − P(x)‖²."""
+    import cma
+
+    x0 = rec.trail[0][2]
+    es = cma.CMAEvolutionStrategy(x0, sigma, {"seed": seed + 1, "verbose": -9, "popsize": chunk})
+    info = info if info is not None else {}
+    info["generations"] = 0
+    try:
+        while not es.stop():
+            xs = np.asarray(es.ask())
+            xp = _clip(xs, lo, hi)
+            f = rec.many(xp)
+            if len(f) < len(xs):  # the budget paid for part of the generation only
+                return
+            told = np.where(np.isfinite(f), np.minimum(f, BAD), BAD) + np.sum((xs - xp) ** 2, axis=1)
+            es.tell(list(xs), told.tolist())
+            info["generations"] += 1
+    except OutOfBudget:
+        return
+
+
+TPE_RADIUS = 1.0
+
+
+def tpe(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, chunk: int = 8,
+        info: Optional[dict] = None) -> None:
+    """Optuna's TPE sampler over the box [max(lo, −R), min(hi, R)] (R = :data:`TPE_RADIUS`),
+    ``chunk`` trials asked per call (constant liar for the ones still running)."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    x0 = rec.trail[0][2]
+    a, b = np.maximum(lo, x0 - TPE_RADIUS), np.minimum(hi, x0 + TPE_RADIUS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # multivariate / constant_liar are flagged experimental
+        sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
+        study = optuna.create_study(sampler=sampler, direction="minimize")
+        # the start is a known point (every method's incumbent at 0 rollouts): tell TPE about it
+        study.enqueue_trial({f"x{i}": float(np.clip(x0[i], a[i], b[i])) for i in range(x0.size)})
+        try:
+            while True:
+                trials = [study.ask() for _ in range(chunk)]
+                X = np.array([[t.suggest_float(f"x{i}", a[i], b[i]) if a[i] < b[i] else a[i]
+                               for i in range(x0.size)] for t in trials])
+                f = rec.many(X)
+                for j, t in enumerate(trials):
+                    if j < len(f):
+                        study.tell(t, float(min(f[j], BAD)) if np.isfinite(f[j]) else BAD)
+                    else:
+                        study.tell(t, state=optuna.trial.TrialState.FAIL)
+                if len(f) < len(trials):
+                    return
+        except OutOfBudget:
+            return
+
+
+METHODS = {"gradient": gradient, "cma_es": cma_es, "random_search": random_search, "tpe": tpe}
+NEEDS = {"cma_es": "cma", "tpe": "optuna"}  # optional packages
+
+
+# --------------------------------------------------------------------------
+# Read-offs.
+
+
+def heldout_curve(trail, heldout_many: Callable, chunk: int) -> list:
+    """``[(cost, training loss, held-out loss), ...]`` of an incumbent trail; the held-out losses
+    by ``heldout_many(X (chunk, P)) -> losses`` in calls of ``chunk`` rows (padded)."""
+    xs = np.array([x for _, _, x in trail])
+    out = np.empty(len(xs))
+    for i in range(0, len(xs), chunk):
+        part = xs[i:i + chunk]
+        pad = np.concatenate([part, np.repeat(part[-1:], chunk - len(part), axis=0)])
+        out[i:i + len(part)] = np.asarray(heldout_many(pad), dtype=float)[:len(part)]
+    return [(float(c), float(f), float(h)) for (c, f, _), h in zip(trail, out)]
+
+
+def value_at(curve, budget: float) -> float:
+    """Held-out loss of the incumbent chosen by training loss after spending ``budget``: the last
+    trail entry with cost ≤ budget (the trail's training losses decrease; held-out ones need not)."""
+    h = math.nan
+    for c, _, hv in curve:
+        if c <= budget * (1 + 1e-12):
+            h = hv
+        else:
+            break
+    return h
+
+
+def rollouts_to_within(curve, target: float, budget: float = math.inf):
+    """First cost ≤ budget at which the incumbent's held-out loss is ≤ target (None if never)."""
+    for c, _, h in curve:
+        if c > budget * (1 + 1e-12):
+            return None
+        if np.isfinite(h) and h <= target:
+            return float(c)
+    return None

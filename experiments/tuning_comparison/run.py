@@ -1,0 +1,293 @@
+"""The run of ``python -m experiments.tuning_comparison``: options, the (problem, seed, method)
+loop with one result file per finished run (skipped on a rerun with the same options), and
+metrics.json. Figures in :mod:`.figures`, the markdown tables in :mod:`.tables`; the rules and
+definitions are in the package docstring."""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from experiments.common import json_float, run_hash, write_json
+from experiments.tuning_comparison import methods as M
+from experiments.tuning_comparison import problems as PR
+from tuning import argtypes as at
+
+DEFAULT_PROBLEM = "ups_pu_hclsmc_observer"
+FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc", "rrc_nn_tsmc_rates")
+READ_OFFS = (400, 2000, 8000)
+VERSION = 1  # bump when a method's rules change: older result files are then recomputed
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.tuning_comparison",
+        description="Gradient tuning vs CMA-ES, random search and TPE at equal budgets in forward-rollout "
+                    "equivalents, under the tuning CLI's rules (drives, design bounds, loss weights, noisy "
+                    "sampler); each method's incumbent is chosen by training loss, its held-out loss reported.")
+    p.add_argument("--problems", default=None,
+                   help=f"comma-separated problems of {list(PR.PROBLEMS)} (default {DEFAULT_PROBLEM}; "
+                        f"--full: {','.join(FULL_PROBLEMS)})")
+    p.add_argument("--methods", default=",".join(M.METHODS), help="comma-separated methods; default %(default)s")
+    p.add_argument("--full", action="store_true",
+                   help="the full study: every problem above, budget 8000 (options given explicitly still win)")
+    p.add_argument("--budget", type=at.finite_positive_float, default=None,
+                   help="forward-rollout equivalents per (problem, seed, method); default 2000 (--full: 8000)")
+    p.add_argument("--read-offs", default=None,
+                   help="budgets read off the same curves (comma-separated, <= --budget); default "
+                        f"{','.join(map(str, READ_OFFS))} up to the budget, and the budget")
+    p.add_argument("--seeds", type=at.positive_int, default=5, help="seeds 0..N-1 (batches per seed); default %(default)s")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=0.5,
+                   help="simulated seconds per rollout, training and held-out (shorter than the CLI's 4-5 s for "
+                        "cost); default %(default)s")
+    p.add_argument("--batch", type=at.positive_int, default=8, help="training rollouts per evaluation; default %(default)s")
+    p.add_argument("--eval-batch", type=at.positive_int, default=16,
+                   help="held-out rollouts (never used to choose); default %(default)s")
+    p.add_argument("--sigma", type=at.finite_positive_float, default=0.3,
+                   help="initial search scale in θ (log units for log variables): CMA-ES σ0, random-search σ, "
+                        "the gradient's first step; default %(default)s")
+    p.add_argument("--grad-mode", default=None, choices=["reverse", "forward"],
+                   help="override the problems' gradient mode (default: forward for 3UPS/PU, reverse for 3-RRC)")
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "tuning_comparison"))
+    p.add_argument("--fresh", action="store_true", help="recompute runs whose result files exist")
+    p.add_argument("--docs", action="store_true",
+                   help=f"also write the tables into {os.path.join('docs', 'results', 'tuning_comparison.md')}")
+    p.add_argument("--cache-dir", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxrobot", "xla"),
+                   help="persistent XLA compilation cache; '' disables")
+    return p
+
+
+def _resolve(args) -> None:
+    args.problems = [s for s in (args.problems or (",".join(FULL_PROBLEMS) if args.full else DEFAULT_PROBLEM)).split(",") if s]
+    for name in args.problems:
+        if name not in PR.PROBLEMS:
+            raise at.UsageError(f"argument --problems: unknown problem {name!r}; known: {list(PR.PROBLEMS)}")
+    args.methods = [s for s in args.methods.split(",") if s]
+    for name in args.methods:
+        if name not in M.METHODS:
+            raise at.UsageError(f"argument --methods: unknown method {name!r}; known: {list(M.METHODS)}")
+    if args.budget is None:
+        args.budget = 8000.0 if args.full else 2000.0
+    if args.read_offs is None:
+        reads = [b for b in READ_OFFS if b < args.budget]
+    else:
+        try:
+            reads = [float(s) for s in args.read_offs.split(",") if s]
+        except ValueError:
+            raise at.UsageError(f"argument --read-offs: not a list of numbers: {args.read_offs!r}") from None
+        if any(not (0 < b <= args.budget) for b in reads):
+            raise at.UsageError(f"argument --read-offs: every read-off must be in (0, --budget = {args.budget:g}]")
+    args.read_offs = sorted({float(b) for b in reads} | {float(args.budget)})
+
+
+def _available(methods, log) -> list:
+    out = []
+    for m in methods:
+        need = M.NEEDS.get(m)
+        if need and importlib.util.find_spec(need) is None:
+            log(f"{m}: skipped ({need} is not installed: pip install '.[compare]')")
+            continue
+        out.append(m)
+    return out
+
+
+def _budget_key(b: float) -> str:
+    return f"{b:g}"
+
+
+class _Seed:
+    """Batches, term norms, start loss and measured gradient cost of one (problem, seed)."""
+
+    def __init__(self, setup, comp, seed, args):
+        import jax.numpy as jnp
+
+        from tuning import cli
+
+        self.train, heldout = cli.make_batches(setup, seed, args.batch, args.eval_batch)
+        self.heldout = heldout["in_distribution"][1]
+        self.norms = comp.norms(self.train)
+        f0, terms = comp.one(jnp.asarray(comp.x0), self.train, self.norms)
+        self.f0 = float(f0)
+        self.timing = PR.measure_ratio(comp, self.train, self.norms)
+
+
+def run_one(method: str, comp, ctx, args, seed: int, log=print) -> dict:
+    """One (problem, seed, method) run: the incumbent trail with its held-out losses."""
+    import jax.numpy as jnp
+
+    chunk = M.popsize(comp.n_parameters)
+    tr, ho, n = ctx.train, ctx.heldout, ctx.norms
+    many = lambda X: comp.many(jnp.asarray(X), tr, n)
+    one = lambda x: comp.one(jnp.asarray(x), tr, n)
+    one_s = lambda x: (lambda out: (out[0], np.sum(np.asarray(out[1]["diverged"]) > 0)))(one(x))
+    vg = lambda x: comp.value_and_grad(jnp.asarray(x), tr, n)
+    rec = M.Recorder(args.budget, args.batch, ctx.timing["ratio"], comp.x0, ctx.f0, many, one_s, vg)
+    info = {}
+    t0 = time.perf_counter()
+    kw = dict(sigma=args.sigma, info=info)
+    if method != "gradient":
+        kw["chunk"] = chunk
+    M.METHODS[method](rec, comp.lo, comp.hi, seed, **kw)
+    run_s = time.perf_counter() - t0
+    curve = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n)[0], chunk)
+    log(f"    {method:13s} spent {rec.cost:7.0f}/{args.budget:g}: training {ctx.f0:.4g} -> {rec.best_f:.4g}, "
+        f"held-out {curve[0][2]:.4g} -> {curve[-1][2]:.4g}; {len(rec.trail) - 1} incumbents, "
+        f"{rec.counts['evaluations']} evaluations, {rec.counts['gradients']} gradients, "
+        f"{rec.counts['diverged']} with a diverged rollout, {rec.counts['nonfinite']} non-finite; {run_s:.0f} s")
+    return dict(curve=curve, spent=rec.cost, counts=rec.counts, info=info, run_s=run_s,
+                ratio=ctx.timing["ratio"] if method == "gradient" else None,
+                timing=ctx.timing if method == "gradient" else None,
+                x_best=rec.best_x.tolist())
+
+
+def _result_path(out, problem, seed, method):
+    return os.path.join(out, "runs", problem, f"{seed}-{method}.json")
+
+
+def _load(path, h):
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (OSError, ValueError):
+        return None
+    return data if data.get("run_hash") == h else None
+
+
+def summarise_problem(results: dict, read_offs, n_seeds: int) -> dict:
+    """``budgets.<B>.methods.<m>`` (medians over seeds and per-seed values) from the per-run
+    curves ``results[m][seed]``; the 10 % target per seed from the best held-out loss any method's
+    incumbent reaches on that seed up to the largest budget."""
+    methods = list(results)
+    B_max = max(read_offs)
+    best = []
+    for s in range(n_seeds):
+        vals = [h for m in methods for c, _, h in results[m][s]["curve"] if c <= B_max and np.isfinite(h)]
+        best.append(min(vals) if vals else math.nan)
+    target = [1.1 * b for b in best]
+    budgets = {}
+    for B in read_offs:
+        entry = {}
+        for m in methods:
+            h = [M.value_at(results[m][s]["curve"], B) for s in range(n_seeds)]
+            f = [min(fv for c, fv, _ in results[m][s]["curve"] if c <= B * (1 + 1e-12)) for s in range(n_seeds)]
+            r = [M.rollouts_to_within(results[m][s]["curve"], target[s], B) for s in range(n_seeds)]
+            h_med = float(np.median([v if np.isfinite(v) else math.inf for v in h]))
+            r_med = float(np.median([v if v is not None else math.inf for v in r]))
+            entry[m] = dict(best_heldout_loss=json_float(h_med),
+                            rollouts_to_10pct=json_float(r_med),
+                            seeds_within_10pct=sum(v is not None for v in r),
+                            per_seed=dict(best_heldout_loss=[json_float(v) for v in h],
+                                          training_loss=[json_float(v) for v in f],
+                                          rollouts_to_10pct=r))
+        budgets[_budget_key(B)] = dict(methods=entry)
+    return dict(best_heldout_any_method=[json_float(v) for v in best], target_10pct=[json_float(v) for v in target],
+                budgets=budgets)
+
+
+def goal(summary: dict, budget: float, high_dim: bool) -> dict | None:
+    """The issue's goal at ``budget``: the gradient tuner within 10 % with ≤ 1/3 (high-dim) or
+    ≤ 1 (low-dim) of the rollouts CMA-ES needs (medians over seeds)."""
+    ms = summary["budgets"][_budget_key(budget)]["methods"]
+    if "gradient" not in ms or "cma_es" not in ms:
+        return None
+    g, c = ms["gradient"]["rollouts_to_10pct"], ms["cma_es"]["rollouts_to_10pct"]
+    factor = 1.0 / 3.0 if high_dim else 1.0
+    met = g is not None and (c is None or g <= factor * c)
+    return dict(gradient_rollouts_to_10pct=g, cma_es_rollouts_to_10pct=c, required_fraction_of_cma_es=factor,
+                fraction=None if g is None or c is None else g / c, met=bool(met))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    _resolve(args)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from tuning import cli
+
+    cli.enable_compilation_cache(args.cache_dir)
+    log = lambda s: print(s, flush=True)
+    methods = _available(args.methods, log)
+    os.makedirs(args.out, exist_ok=True)
+    t_start = time.perf_counter()
+    metrics = dict(config=dict(problems=args.problems, methods=methods, budget=args.budget, read_offs=args.read_offs,
+                               seeds=args.seeds, horizon=args.horizon, batch=args.batch, eval_batch=args.eval_batch,
+                               sigma=args.sigma, tpe_radius=M.TPE_RADIUS, remat="none"),
+                   problems={})
+    curves_all = {}
+    for pname in args.problems:
+        cp = PR.PROBLEMS[pname]
+        setup, argv_cli = PR.build(cp, args.horizon, args.batch, args.eval_batch, grad_mode=args.grad_mode)
+        comp, results, seeds = None, {m: {} for m in methods}, {}
+        log(f"[{pname}] {cp.doc}; python -m tuning {' '.join(argv_cli)}")
+        for seed in range(args.seeds):
+            for m in methods:
+                desc = dict(version=VERSION, problem=pname, cli_argv=argv_cli, seed=seed, method=m,
+                            budget=args.budget, sigma=args.sigma, tpe_radius=M.TPE_RADIUS)
+                h = run_hash(desc)
+                path = _result_path(args.out, pname, seed, m)
+                data = None if args.fresh else _load(path, h)
+                if data is not None:
+                    log(f"  seed {seed} {m}: done earlier ({path})")
+                    results[m][seed] = data
+                    continue
+                if comp is None:
+                    t = time.perf_counter()
+                    comp = PR.Compiled(setup.train_problem, setup.eval_problem, setup.tunable, setup.weights,
+                                       setup.cfg)
+                    log(f"  {comp.n_parameters} parameters, population/chunk {M.popsize(comp.n_parameters)}; "
+                        f"compiling ...")
+                if seed not in seeds:
+                    t = time.perf_counter()
+                    seeds[seed] = _Seed(setup, comp, seed, args)
+                    tm = seeds[seed].timing
+                    log(f"  seed {seed}: batches ready, one value-and-gradient = {tm['ratio']:.2f} forward "
+                        f"evaluations of the batch ({tm['grad_s'] * 1e3:.0f} / {tm['forward_s'] * 1e3:.0f} ms); "
+                        f"{time.perf_counter() - t:.0f} s incl. compiling")
+                data = run_one(m, comp, seeds[seed], args, seed, log)
+                data.update(run_hash=h, description=desc)
+                write_json(path, data)
+                results[m][seed] = data
+        n_par = comp.n_parameters if comp is not None else len(next(iter(results[methods[0]].values()))["x_best"])
+        summary = summarise_problem(results, args.read_offs, args.seeds)
+        high = n_par >= 50
+        grad_runs = results.get("gradient", {})
+        metrics["problems"][pname] = dict(
+            n_parameters=n_par, robot=cp.robot, controller=cp.controller, tunable=list(setup.tunable),
+            description=cp.doc, grad_mode=setup.cfg.grad_mode, horizon=args.horizon, batch=args.batch,
+            eval_batch=args.eval_batch, cli_argv=argv_cli, loss_weights=setup.weights._asdict(),
+            popsize=M.popsize(n_par), dimension="high" if high else "low",
+            **summary,
+            goal=goal(summary, args.budget, high),
+            failures={m: {k: [results[m][s]["counts"][k] for s in range(args.seeds)]
+                          for k in results[m][0]["counts"]} for m in methods},
+            method_info={m: [results[m][s]["info"] for s in range(args.seeds)] for m in methods},
+            gradient_cost=dict(
+                ratio_per_seed=[grad_runs[s]["ratio"] for s in range(args.seeds)] if grad_runs else None,
+                timing_per_seed=[grad_runs[s]["timing"] for s in range(args.seeds)] if grad_runs else None,
+                definition="median warm time of the jitted value-and-gradient / median warm time of the jitted "
+                           "forward loss of the same training batch (5 interleaved repeats)"),
+            curves={m: [results[m][s]["curve"] for s in range(args.seeds)] for m in methods},
+        )
+        curves_all[pname] = metrics["problems"][pname]
+    first = metrics["problems"][args.problems[0]]["budgets"][_budget_key(args.budget)]["methods"]
+    metrics["default_problem"], metrics["default_budget"] = args.problems[0], args.budget
+    metrics["methods"] = {m: dict(rollouts_to_10pct=v["rollouts_to_10pct"], best_heldout_loss=v["best_heldout_loss"])
+                          for m, v in first.items()}
+    metrics["wall_time_s"] = time.perf_counter() - t_start
+    write_json(os.path.join(args.out, "metrics.json"), metrics)
+    from experiments.tuning_comparison import figures, tables
+
+    pngs = figures.plot_all(metrics, args.out)
+    command = "python -m experiments.tuning_comparison" + (" --full" if args.full else "") + " --docs"
+    text = tables.write(metrics, args.out, os.path.join("docs", "results", "tuning_comparison.md") if args.docs else None,
+                        command)
+    log(text)
+    log(f"wrote {args.out}/ (metrics.json, {', '.join(os.path.basename(p) for p in pngs)}, table.md, runs/)"
+        f"{' and docs/results/tuning_comparison.md' if args.docs else ''}; {metrics['wall_time_s']:.0f} s")
+    return 0
