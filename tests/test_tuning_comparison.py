@@ -66,6 +66,8 @@ def test_every_method_respects_the_budget_and_keeps_the_training_best(method):
         assert np.all(x >= lo) and np.all(x <= hi)
         assert v == pytest.approx(np.sum((x - a) ** 2), rel=1e-12)
     assert rec.best_f < (0.9 if method == "random_search" else 0.5) * np.sum(a ** 2)  # every method improves
+    # the trail can be re-costed: its own ratio gives back its costs
+    np.testing.assert_allclose([c for c, _, _ in M.recost(rec.trail, rec.trail_counts, 4, 2.5)], costs, rtol=1e-12)
     if method == "gradient":
         # the quadratic is solved: projected L-BFGS reaches the box-constrained minimiser
         np.testing.assert_allclose(rec.best_x, np.clip(a, lo, hi), atol=1e-6)
@@ -122,6 +124,17 @@ def test_reported_heldout_is_the_training_selected_incumbents_not_the_lowest_hel
     c = M.heldout_curve(rec.trail, lambda X: np.sum((np.asarray(X) - b) ** 2, axis=1), 3)
     assert [h for _, _, h in c] == pytest.approx([np.sum((x - b) ** 2) for _, _, x in rec.trail])
     assert M.value_at(c, 40) == pytest.approx(4.0, rel=1e-6) and c[0][2] == 1.0  # worse than the start
+
+
+def test_tpe_cap_on_high_dimensional_problems_is_reported_as_not_run():
+    assert R.method_budget("tpe", 135, 8000) == 2000 and R.method_budget("tpe", 30, 8000) == 8000
+    assert R.method_budget("cma_es", 135, 8000) == 8000
+    curve = [(0.0, 3.0, 2.0), (10.0, 2.0, 1.0)]
+    results = {"a": {0: dict(curve=curve, budget=30.0)}, "b": {0: dict(curve=curve, budget=15.0)}}
+    s = R.summarise_problem(results, [15.0, 30.0], 1)
+    assert s["budgets"]["30"]["methods"]["b"]["best_heldout_loss"] is None
+    assert s["budgets"]["30"]["methods"]["b"]["not_run_beyond"] == 15.0
+    assert s["budgets"]["15"]["methods"]["b"]["best_heldout_loss"] == 1.0
 
 
 def test_rollouts_to_within():

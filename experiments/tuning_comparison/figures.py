@@ -17,7 +17,9 @@ def plot_problem(name: str, p: dict, budget: float, path: str) -> str:
     best = np.array([np.nan if v is None else v for v in p["best_heldout_any_method"]], dtype=float)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for m, curves in p["curves"].items():
-        H = np.array([[value_at(c, b) for b in grid] for c in curves], dtype=float)  # (seeds, grid)
+        ran = p.get("method_budget", {}).get(m, budget)
+        H = np.array([[value_at(c, b) if b <= ran else np.nan for b in grid] for c in curves],
+                     dtype=float)  # (seeds, grid)
         for ax, Y in ((axes[0], H), (axes[1], H / best[:, None])):
             med = np.nanmedian(Y, axis=0)
             ax.plot(grid, med, color=COLORS.get(m), label=m, drawstyle="steps-post")

@@ -30,12 +30,17 @@ class Recorder:
     """
 
     def __init__(self, budget: float, batch: int, ratio: float, x0, f0: float,
-                 many: Callable, one: Callable, value_and_grad: Optional[Callable] = None):
+                 many: Callable, one: Callable, value_and_grad: Optional[Callable] = None,
+                 progress: Optional[Callable[[str], None]] = None):
         self.budget, self.batch, self.ratio = float(budget), int(batch), float(ratio)
+        self._progress, self._next_report = progress, 0.25
         self._many, self._one, self._vg = many, one, value_and_grad
         self.cost = 0.0
         self.best_f, self.best_x = float(f0), np.array(x0, dtype=float)
         self.trail = [(0.0, float(f0), self.best_x.copy())]  # (cost, training loss, x) per new incumbent
+        # (value-and-gradients, forward evaluations) spent when each incumbent was found:
+        # cost = B·(r·n_grad + n_forward), so a trail can be re-costed at another r
+        self.trail_counts = [(0, 0)]
         self.counts = dict(evaluations=0, gradients=0, nonfinite=0, diverged=0, nonfinite_gradients=0)
 
     def affordable(self, cost: float) -> bool:
@@ -45,6 +50,10 @@ class Recorder:
         if not self.affordable(cost):
             raise OutOfBudget
         self.cost += cost
+        if self._progress is not None and self.cost >= self._next_report * self.budget:
+            self._progress(f"{self.cost:.0f}/{self.budget:g} rollouts, best training loss {self.best_f:.4g}")
+            while self._next_report * self.budget <= self.cost:
+                self._next_report += 0.25
 
     def _note(self, xs, fs, n_div) -> np.ndarray:
         fs = np.asarray(fs, dtype=float).reshape(-1)
@@ -55,9 +64,13 @@ class Recorder:
         self.counts["diverged"] += int((n_div > 0).sum())
         if finite.any():
             i = int(np.argmin(np.where(finite, fs, np.inf)))
-            if fs[i] < self.best_f:
+            # strictly better by more than round-off: the value-and-gradient's primal at a point the
+            # line search already evaluated is the same number computed another way
+            if fs[i] < self.best_f - 1e-12 * abs(self.best_f):
                 self.best_f, self.best_x = float(fs[i]), np.array(xs[i], dtype=float)
                 self.trail.append((self.cost, self.best_f, self.best_x.copy()))
+                g = self.counts["gradients"]
+                self.trail_counts.append((g, self.counts["evaluations"] - g))
         return np.where(finite, fs, np.inf)
 
     def many(self, X) -> np.ndarray:
@@ -285,3 +298,9 @@ def rollouts_to_within(curve, target: float, budget: float = math.inf):
         if np.isfinite(h) and h <= target:
             return float(c)
     return None
+
+
+def recost(curve, counts, batch: int, ratio: float) -> list:
+    """The same trail at another cost ratio r: ``cost = B·(r·n_grad + n_forward)`` per entry
+    (the iterates do not depend on r; only where a budget cuts the trail does)."""
+    return [(float(batch * (ratio * g + e)), f, h) for (_, f, h), (g, e) in zip(curve, counts)]

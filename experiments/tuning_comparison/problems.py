@@ -30,6 +30,7 @@ class ContestProblem(NamedTuple):
     tune: str = ""  # comma-separated design variables ("": the CLI's default set)
     grad_mode: str = "reverse"
     doc: str = ""
+    horizon: float = 0.5  # simulated seconds per rollout (shorter than the CLI's 4-5 s, for cost)
 
 
 PROBLEMS = {
@@ -40,11 +41,12 @@ PROBLEMS = {
     # high-dimensional: NN-TSMC with the CLI's default set (rates + per-neuron RBF widths)
     "rrc_nn_tsmc": ContestProblem(
         "rrc", "nn_tsmc", "", "reverse",
-        "3-RRC, NN-TSMC, the CLI's default design variables (Γ, r, K̂0, γK, Γw, leak per joint + 125 RBF widths)"),
+        "3-RRC, NN-TSMC, the CLI's default design variables (Γ, r, K̂0, γK, Γw, leak per joint + 125 RBF widths)",
+        0.3),
     # low-dimensional 3-RRC: the same law without the per-neuron widths
     "rrc_nn_tsmc_rates": ContestProblem(
         "rrc", "nn_tsmc", "gamma,ratio,k0,gamma_k,gamma_w,leak", "reverse",
-        "3-RRC, NN-TSMC, rates only (Γ, r, K̂0, γK, Γw, leak)"),
+        "3-RRC, NN-TSMC, rates only (Γ, r, K̂0, γK, Γw, leak)", 0.3),
 }
 
 

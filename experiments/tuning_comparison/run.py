@@ -42,9 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="budgets read off the same curves (comma-separated, <= --budget); default "
                         f"{','.join(map(str, READ_OFFS))} up to the budget, and the budget")
     p.add_argument("--seeds", type=at.positive_int, default=5, help="seeds 0..N-1 (batches per seed); default %(default)s")
-    p.add_argument("--horizon", type=at.finite_positive_float, default=0.5,
-                   help="simulated seconds per rollout, training and held-out (shorter than the CLI's 4-5 s for "
-                        "cost); default %(default)s")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=None,
+                   help="simulated seconds per rollout, training and held-out, for every problem (default: the "
+                        "problem's, shorter than the CLI's 4-5 s for cost: 3UPS/PU 0.5 s, 3-RRC 0.3 s)")
     p.add_argument("--batch", type=at.positive_int, default=8, help="training rollouts per evaluation; default %(default)s")
     p.add_argument("--eval-batch", type=at.positive_int, default=16,
                    help="held-out rollouts (never used to choose); default %(default)s")
@@ -96,6 +96,18 @@ def _available(methods, log) -> list:
     return out
 
 
+# TPE's own overhead (Optuna's sampler, not counted in rollouts) grows with trials × parameters:
+# measured 241 s per seed for 1000 trials of 135 parameters, so on problems with at least this many
+# parameters its budget is capped (the read-offs beyond the cap are null for it).
+TPE_CAP = dict(min_parameters=50, budget=2000.0)
+
+
+def method_budget(method: str, n_parameters: int, budget: float) -> float:
+    if method == "tpe" and n_parameters >= TPE_CAP["min_parameters"]:
+        return min(budget, TPE_CAP["budget"])
+    return budget
+
+
 def _budget_key(b: float) -> str:
     return f"{b:g}"
 
@@ -113,10 +125,17 @@ class _Seed:
         self.norms = comp.norms(self.train)
         f0, terms = comp.one(jnp.asarray(comp.x0), self.train, self.norms)
         self.f0 = float(f0)
-        self.timing = PR.measure_ratio(comp, self.train, self.norms)
+        self._comp, self._timing = comp, None
+
+    @property
+    def timing(self) -> dict:
+        """The measured gradient cost (compiles the value-and-gradient on first use)."""
+        if self._timing is None:
+            self._timing = PR.measure_ratio(self._comp, self.train, self.norms)
+        return self._timing
 
 
-def run_one(method: str, comp, ctx, args, seed: int, log=print) -> dict:
+def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | None = None) -> dict:
     """One (problem, seed, method) run: the incumbent trail with its held-out losses."""
     import jax.numpy as jnp
 
@@ -126,7 +145,10 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print) -> dict:
     one = lambda x: comp.one(jnp.asarray(x), tr, n)
     one_s = lambda x: (lambda out: (out[0], np.sum(np.asarray(out[1]["diverged"]) > 0)))(one(x))
     vg = lambda x: comp.value_and_grad(jnp.asarray(x), tr, n)
-    rec = M.Recorder(args.budget, args.batch, ctx.timing["ratio"], comp.x0, ctx.f0, many, one_s, vg)
+    budget = args.budget if budget is None else budget
+    ratio = ctx.timing["ratio"] if method == "gradient" else 1.0  # r only prices value-and-gradients
+    rec = M.Recorder(budget, args.batch, ratio, comp.x0, ctx.f0, many, one_s, vg,
+                     progress=lambda msg: log(f"      {method}: {msg}"))
     info = {}
     t0 = time.perf_counter()
     kw = dict(sigma=args.sigma, info=info)
@@ -135,11 +157,11 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print) -> dict:
     M.METHODS[method](rec, comp.lo, comp.hi, seed, **kw)
     run_s = time.perf_counter() - t0
     curve = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n)[0], chunk)
-    log(f"    {method:13s} spent {rec.cost:7.0f}/{args.budget:g}: training {ctx.f0:.4g} -> {rec.best_f:.4g}, "
+    log(f"    {method:13s} spent {rec.cost:7.0f}/{budget:g}: training {ctx.f0:.4g} -> {rec.best_f:.4g}, "
         f"held-out {curve[0][2]:.4g} -> {curve[-1][2]:.4g}; {len(rec.trail) - 1} incumbents, "
         f"{rec.counts['evaluations']} evaluations, {rec.counts['gradients']} gradients, "
         f"{rec.counts['diverged']} with a diverged rollout, {rec.counts['nonfinite']} non-finite; {run_s:.0f} s")
-    return dict(curve=curve, spent=rec.cost, counts=rec.counts, info=info, run_s=run_s,
+    return dict(budget=budget, curve=curve, trail_counts=rec.trail_counts, spent=rec.cost, counts=rec.counts, info=info, run_s=run_s,
                 ratio=ctx.timing["ratio"] if method == "gradient" else None,
                 timing=ctx.timing if method == "gradient" else None,
                 x_best=rec.best_x.tolist())
@@ -173,6 +195,11 @@ def summarise_problem(results: dict, read_offs, n_seeds: int) -> dict:
     for B in read_offs:
         entry = {}
         for m in methods:
+            ran = min(results[m][s].get("budget", math.inf) for s in range(n_seeds))
+            if B > ran * (1 + 1e-12):  # this method was not run this far (TPE_CAP)
+                entry[m] = dict(best_heldout_loss=None, rollouts_to_10pct=None, seeds_within_10pct=None,
+                                not_run_beyond=ran, per_seed=None)
+                continue
             h = [M.value_at(results[m][s]["curve"], B) for s in range(n_seeds)]
             f = [min(fv for c, fv, _ in results[m][s]["curve"] if c <= B * (1 + 1e-12)) for s in range(n_seeds)]
             r = [M.rollouts_to_within(results[m][s]["curve"], target[s], B) for s in range(n_seeds)]
@@ -187,6 +214,38 @@ def summarise_problem(results: dict, read_offs, n_seeds: int) -> dict:
         budgets[_budget_key(B)] = dict(methods=entry)
     return dict(best_heldout_any_method=[json_float(v) for v in best], target_10pct=[json_float(v) for v in target],
                 budgets=budgets)
+
+
+TARGET_RATIO = 3.0  # the issue's target cost of one tuning iteration, in forward rollouts of the batch
+
+
+def counterfactual(results: dict, summary: dict, budget: float, batch: int, high_dim: bool) -> dict | None:
+    """The gradient trails re-costed (:func:`methods.recost`): rollouts to 10 % had one
+    value-and-gradient cost r = 3 forward evaluations, and per seed the break-even r at which the
+    gradient's rollouts to 10 % would equal the goal's share of CMA-ES's (None where either never
+    gets there). Exact for the iterates run; a run cut short by the budget at the measured r
+    would have run further at a smaller r (so these are upper bounds on the cost)."""
+    if "gradient" not in results or "trail_counts" not in results["gradient"][0]:
+        return None
+    factor = 1.0 / 3.0 if high_dim else 1.0
+    seeds = sorted(results["gradient"])
+    cma = summary["budgets"][_budget_key(budget)]["methods"].get("cma_es")
+    at3, breakeven = [], []
+    for s in seeds:
+        run, target = results["gradient"][s], summary["target_10pct"][s]
+        i = next((k for k, (_, _, h) in enumerate(run["curve"]) if target is not None and np.isfinite(h)
+                  and h <= target), None)
+        if i is None:
+            at3.append(None), breakeven.append(None)
+            continue
+        g, e = run["trail_counts"][i]
+        at3.append(float(batch * (TARGET_RATIO * g + e)))
+        c = None if cma is None else cma["per_seed"]["rollouts_to_10pct"][s]
+        breakeven.append(None if c is None or g == 0 else float((factor * c / batch - e) / g))
+    med = lambda v: json_float(np.median([x if x is not None else math.inf for x in v]))
+    return dict(ratio=TARGET_RATIO, rollouts_to_10pct=med(at3), per_seed_rollouts_to_10pct=at3,
+                break_even_ratio_per_seed=breakeven,
+                break_even_ratio=json_float(np.median([x if x is not None else -math.inf for x in breakeven])))
 
 
 def goal(summary: dict, budget: float, high_dim: bool) -> dict | None:
@@ -217,18 +276,23 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     metrics = dict(config=dict(problems=args.problems, methods=methods, budget=args.budget, read_offs=args.read_offs,
                                seeds=args.seeds, horizon=args.horizon, batch=args.batch, eval_batch=args.eval_batch,
-                               sigma=args.sigma, tpe_radius=M.TPE_RADIUS, remat="none"),
+                               sigma=args.sigma, tpe_radius=M.TPE_RADIUS, remat="none", tpe_cap=TPE_CAP),
                    problems={})
     curves_all = {}
     for pname in args.problems:
         cp = PR.PROBLEMS[pname]
-        setup, argv_cli = PR.build(cp, args.horizon, args.batch, args.eval_batch, grad_mode=args.grad_mode)
-        comp, results, seeds = None, {m: {} for m in methods}, {}
-        log(f"[{pname}] {cp.doc}; python -m tuning {' '.join(argv_cli)}")
+        horizon = cp.horizon if args.horizon is None else args.horizon
+        setup, argv_cli = PR.build(cp, horizon, args.batch, args.eval_batch, grad_mode=args.grad_mode)
+        # building is cheap: jax.jit compiles at the first call
+        comp = PR.Compiled(setup.train_problem, setup.eval_problem, setup.tunable, setup.weights, setup.cfg)
+        results, seeds, compiled_note = {m: {} for m in methods}, {}, False
+        budgets = {m: method_budget(m, comp.n_parameters, args.budget) for m in methods}
+        log(f"[{pname}] {cp.doc}; {comp.n_parameters} parameters, population/chunk "
+            f"{M.popsize(comp.n_parameters)}; the CLI's rules of python -m tuning {' '.join(argv_cli)}")
         for seed in range(args.seeds):
             for m in methods:
                 desc = dict(version=VERSION, problem=pname, cli_argv=argv_cli, seed=seed, method=m,
-                            budget=args.budget, sigma=args.sigma, tpe_radius=M.TPE_RADIUS)
+                            budget=budgets[m], sigma=args.sigma, tpe_radius=M.TPE_RADIUS)
                 h = run_hash(desc)
                 path = _result_path(args.out, pname, seed, m)
                 data = None if args.fresh else _load(path, h)
@@ -236,34 +300,36 @@ def main(argv=None) -> int:
                     log(f"  seed {seed} {m}: done earlier ({path})")
                     results[m][seed] = data
                     continue
-                if comp is None:
-                    t = time.perf_counter()
-                    comp = PR.Compiled(setup.train_problem, setup.eval_problem, setup.tunable, setup.weights,
-                                       setup.cfg)
-                    log(f"  {comp.n_parameters} parameters, population/chunk {M.popsize(comp.n_parameters)}; "
-                        f"compiling ...")
+                if not compiled_note:
+                    log("  compiling (forward loss, value-and-gradient, vmapped chunks) ...")
+                    compiled_note = True
                 if seed not in seeds:
                     t = time.perf_counter()
                     seeds[seed] = _Seed(setup, comp, seed, args)
+                    log(f"  seed {seed}: batches ready, training loss at the start {seeds[seed].f0:.4g}; "
+                        f"{time.perf_counter() - t:.0f} s")
+                if m == "gradient":
+                    t = time.perf_counter()
                     tm = seeds[seed].timing
-                    log(f"  seed {seed}: batches ready, one value-and-gradient = {tm['ratio']:.2f} forward "
-                        f"evaluations of the batch ({tm['grad_s'] * 1e3:.0f} / {tm['forward_s'] * 1e3:.0f} ms); "
-                        f"{time.perf_counter() - t:.0f} s incl. compiling")
-                data = run_one(m, comp, seeds[seed], args, seed, log)
+                    log(f"  seed {seed}: one value-and-gradient = {tm['ratio']:.2f} forward evaluations of the "
+                        f"batch ({tm['grad_s'] * 1e3:.0f} / {tm['forward_s'] * 1e3:.0f} ms, median of "
+                        f"{tm['repeats']}); {time.perf_counter() - t:.0f} s incl. compiling")
+                data = run_one(m, comp, seeds[seed], args, seed, log, budgets[m])
                 data.update(run_hash=h, description=desc)
                 write_json(path, data)
                 results[m][seed] = data
-        n_par = comp.n_parameters if comp is not None else len(next(iter(results[methods[0]].values()))["x_best"])
+        n_par = comp.n_parameters
         summary = summarise_problem(results, args.read_offs, args.seeds)
         high = n_par >= 50
         grad_runs = results.get("gradient", {})
         metrics["problems"][pname] = dict(
             n_parameters=n_par, robot=cp.robot, controller=cp.controller, tunable=list(setup.tunable),
-            description=cp.doc, grad_mode=setup.cfg.grad_mode, horizon=args.horizon, batch=args.batch,
+            description=cp.doc, grad_mode=setup.cfg.grad_mode, horizon=horizon, batch=args.batch,
             eval_batch=args.eval_batch, cli_argv=argv_cli, loss_weights=setup.weights._asdict(),
-            popsize=M.popsize(n_par), dimension="high" if high else "low",
+            popsize=M.popsize(n_par), dimension="high" if high else "low", method_budget=budgets,
             **summary,
             goal=goal(summary, args.budget, high),
+            gradient_at_target_ratio=counterfactual(results, summary, args.budget, args.batch, high),
             failures={m: {k: [results[m][s]["counts"][k] for s in range(args.seeds)]
                           for k in results[m][0]["counts"]} for m in methods},
             method_info={m: [results[m][s]["info"] for s in range(args.seeds)] for m in methods},

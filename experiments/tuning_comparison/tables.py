@@ -22,6 +22,9 @@ def problem_table(name: str, p: dict, read_offs) -> str:
         cells = []
         for b in read_offs:
             e = p["budgets"][f"{b:g}"]["methods"][m]
+            if e.get("not_run_beyond") is not None:
+                cells += ["not run", f"(run to {e['not_run_beyond']:g})"]
+                continue
             cells += [_num(e["best_heldout_loss"]), f"{_r10(e['rollouts_to_10pct'])} ({e['seeds_within_10pct']}/"
                       f"{len(e['per_seed']['best_heldout_loss'])})"]
         rows.append(f"| {m} | " + " | ".join(cells) + " |")
@@ -46,13 +49,56 @@ def problem_table(name: str, p: dict, read_offs) -> str:
                   f"gradient {_r10(g['gradient_rollouts_to_10pct'])}, CMA-ES {_r10(g['cma_es_rollouts_to_10pct'])}"
                   + ("" if g["fraction"] is None else f" (ratio {g['fraction']:.2f})")
                   + f" — **{'met' if g['met'] else 'not met'}**.", ""]
+    cf = p.get("gradient_at_target_ratio")
+    info = p.get("method_info", {}).get("gradient")
+    if info:
+        it = [i.get("iterations", 0) for i in info]
+        tr = [i.get("line_search_trials", 0) for i in info]
+        lines += [f"The gradient tuner afforded {min(it)}–{max(it)} L-BFGS iterations per seed "
+                  f"({min(tr)}–{max(tr)} line-search trials; stops: "
+                  f"{', '.join(sorted({i.get('stop', '?') for i in info}))})."]
+    if cf:
+        be = cf["break_even_ratio"]
+        lines += [f"Re-costed at r = {cf['ratio']:g} (the issue's target; same iterates): rollouts to 10 % "
+                  f"{_r10(cf['rollouts_to_10pct'])}. Break-even r for the goal against CMA-ES (median over "
+                  f"seeds): {'—' if be is None else f'{be:.2g}'} (per seed: "
+                  f"{', '.join('—' if v is None else f'{v:.2g}' for v in cf['break_even_ratio_per_seed'])}).", ""]
     return "\n".join(lines)
+
+
+RULES = """\
+Rules (all from `tuning.cli.build_setup`, the function `python -m tuning` itself uses): drives in the
+loop at the spec's actuator limits (3UPS/PU 150 N per leg, 3-RRC 40 N·m per joint), the design variables
+with their hard bounds (every linear rate ≤ 0.2/dt) and projection of every candidate onto them, the
+CLI's default loss weights per robot (with the peak-demand `saturation` and the `failure` terms; terms
+normalised at the hand-tuned start), and the noisy sampler at the Monte-Carlo levels (measurement noise,
+initial error, ±20 % inertia mismatch, disturbances). Every method starts from the hand-tuned gains
+(θ = 0, its incumbent at 0 rollouts) and sees only the training batch; the held-out batch is a separate
+draw of the same family, evaluated for each new incumbent and never used to choose. Horizons are shorter
+than the CLI's (4–5 s) for cost; they are stated per problem.
+
+Methods: `gradient` = projected L-BFGS (memory 10, free variables only) with an Armijo backtracking line
+search on the training loss (no learning rate to sweep: step 1 along the curvature-scaled quasi-Newton
+direction, halved until the sufficient-decrease test holds; the first step is scaled to σ = 0.3 in its
+largest component, every step capped at |Δθ|∞ ≤ 1); `cma_es` = `cma` with σ0 = 0.3 and its default
+population, one vmapped call per generation; `random_search` = P(σ·N(0, I)) around the start in the same
+chunks; `tpe` = Optuna's multivariate TPE with a constant liar in the box |θ| ≤ 1 (clipped to the bounds),
+the start told to it as a known trial.
+
+Cost, in forward-rollout equivalents: an evaluation of a candidate on the training batch of B rollouts
+costs B, a line-search trial B, a value-and-gradient r·B with r measured in the run (median of 5 warm
+repeats of the jitted value-and-gradient over the median of the jitted forward loss of the same batch,
+per seed; listed per problem below). Read-offs: the held-out loss of the incumbent chosen by TRAINING
+loss after spending B rollouts (never a minimum over held-out values); "to 10 %" = the first cost at which
+that held-out loss is within 10 % of the lowest held-out loss any method's incumbent reaches on the same
+seed (same batches for all methods) up to the largest budget; medians over seeds count "never" as +∞.
+"""
 
 
 def write(metrics: dict, out: str, docs_path: str | None, command: str) -> str:
     cfg = metrics["config"]
     reads = cfg["read_offs"]
-    text = [f"Median over {cfg['seeds']} seeds of the held-out loss of each method's incumbent chosen by TRAINING "
+    text = [RULES, f"Median over {cfg['seeds']} seeds of the held-out loss of each method's incumbent chosen by TRAINING "
             "loss after spending B forward-rollout equivalents (lower is better), and the rollouts it took to get "
             "within 10 % of the best held-out loss any method reaches on that seed (median; never = not within "
             "the budget on most seeds; in brackets the seeds that got there).", ""]
