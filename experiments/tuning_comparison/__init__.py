@@ -51,3 +51,5 @@ Writes ``results/tuning_comparison/``: ``metrics.json``, ``loss_vs_rollouts_<pro
 ``table.md`` and ``runs/<problem>/<seed>-<method>.json`` (one per finished run, with the run
 hash: a rerun with the same options skips them; ``--fresh`` recomputes).
 """
+
+from experiments.tuning_comparison.run import build_parser, main  # noqa: E402  (the package's entry point)

@@ -13,7 +13,7 @@ COLORS = dict(gradient="tab:blue", cma_es="tab:green", random_search="tab:orange
 
 def plot_problem(name: str, p: dict, budget: float, path: str) -> str:
     plt = pyplot()
-    grid = np.unique(np.concatenate([[0.0], np.geomspace(p["batch"], budget, 160)]))
+    grid = np.geomspace(p["batch"], budget, 200)  # the start (0 rollouts) shows at the left edge
     best = np.array([np.nan if v is None else v for v in p["best_heldout_any_method"]], dtype=float)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for m, curves in p["curves"].items():
@@ -27,7 +27,8 @@ def plot_problem(name: str, p: dict, budget: float, path: str) -> str:
                             step="post")
     axes[1].axhline(1.1, color="k", ls=":", label="within 10 % of the best")
     for ax in axes:
-        ax.set_xscale("symlog", linthresh=p["batch"])
+        ax.set_xscale("log")
+        ax.set_xlim(p["batch"], budget)
         ax.set_yscale("log")
         ax.set_xlabel("rollouts spent (forward-rollout equivalents)")
         ax.grid(True, which="both", alpha=0.3)

@@ -346,6 +346,7 @@ def main(argv=None) -> int:
     metrics["methods"] = {m: dict(rollouts_to_10pct=v["rollouts_to_10pct"], best_heldout_loss=v["best_heldout_loss"])
                           for m, v in first.items()}
     metrics["wall_time_s"] = time.perf_counter() - t_start
+    metrics["load_average_at_end"] = list(os.getloadavg())  # the measured r depends on the machine's load
     write_json(os.path.join(args.out, "metrics.json"), metrics)
     from experiments.tuning_comparison import figures, tables
 
