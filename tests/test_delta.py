@@ -4,7 +4,8 @@ Independent references: the sanity figures of MODELS.md §5.2 and the elbow
 formula written out here; Pinocchio's ``constraintDynamics`` of a model built
 from the same description; the screw route against the branch-chain +
 Udwadia–Kalaba route, whose loop closure must hold over 10 s; the quintic path
-of scenario D against finite differences.
+of scenario D against finite differences. Energy conservation (and the screw
+route's loop closure) over a free motion: tests/test_built_invariants.py.
 """
 from __future__ import annotations
 
@@ -15,16 +16,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import built_common as bc
 from jaxrobot import robots
 from jaxrobot.robots import delta
 from jaxrobot.robots import parallel as pr
 from jaxrobot.sim import rk4_step_rolled
 
 ROBOT = delta.ROBOT
-
-
-def _rel(a, b):
-    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(np.asarray(b))))
+_rel = bc.rel
 
 
 def _elbows(q):
@@ -36,18 +35,18 @@ def _elbows(q):
 
 def test_sanity_figures():
     p = delta.default_params()
-    fk = jax.jit(ROBOT.forward_kinematics)
+    fk = jax.jit(ROBOT.forward_kinematics, **bc.FAST)
     for q_deg, P in (((30, 30, 30), (0.0, 0.0, -1.0986)), ((20, 35, 45), (0.1806, 0.0836, -1.1082))):
         q = np.radians(np.array(q_deg, float))
         Pn = np.asarray(fk(p, jnp.asarray(q)))
         assert np.max(np.abs(Pn - P)) < 5e-5
         E, u = _elbows(q)
         assert np.max(np.abs(np.linalg.norm(Pn + 0.125 * u - E, axis=1) - 1.055)) < 1e-12
-    statics = jax.jit(lambda P: (ROBOT.actuated_values(p, P), ROBOT.inverse_dynamics(p, P, 0 * P, 0 * P)))
-    for P, q_deg, tau in (((0.0, 0.0, -1.05), 24.424, -19.91), ((0.0, 0.0, -0.90), 6.57, -20.07)):
-        q, t = (np.asarray(v) for v in statics(jnp.asarray(P)))
-        assert np.all(np.abs(np.degrees(q) - q_deg) < 5e-3)
-        assert np.all(np.abs(t - tau) < 5e-3)
+    Ps = np.array([[0.0, 0.0, -1.05], [0.0, 0.0, -0.90]])
+    st = bc.states("delta", p, Ps, np.zeros((2, 3)), np.zeros((2, 3)))  # at rest: u_still holds the weight
+    for k, (q_deg, tau) in enumerate(((24.424, -19.91), (6.57, -20.07))):
+        assert np.all(np.abs(np.degrees(st["l"][k]) - q_deg) < 5e-3)
+        assert np.all(np.abs(st["u_still"][k] - tau) < 5e-3)
     spec = robots.get("delta")
     assert spec.actuator_limit == (100.0, 100.0, 100.0) and spec.coordinates == ("x", "y", "z")
 
@@ -63,35 +62,25 @@ def test_matches_pinocchio_constrained_dynamics():
     y = np.stack([r * np.cos(phi), r * np.sin(phi), -1.12 + 0.3 * rng.random(n)], -1)
     yd, u, d = rng.normal(size=(n, 3)), 40 * rng.normal(size=(n, 3)), 5 * rng.normal(size=(n, 3))
 
-    @jax.jit
-    def ours(y, yd, u, d):
-        def one(y, yd, u, d):
-            q = ROBOT.full_coordinates(params, y)
-            return q, ROBOT.rate_map(params, q) @ yd, ROBOT.forward_dynamics(params, y, yd, u, d)
-        return jax.vmap(one)(y, yd, u, d)
-
-    q, qd, a = (np.asarray(v) for v in ours(*map(jnp.asarray, (y, yd, u, d))))
+    st = bc.states("delta", params, y, yd, u, d)
     peer = pp.build(delta.DESCRIPTION, params)
     worst = 0.0
     for k in range(n):
-        gap, vel = pp.loop_gaps(peer, q[k], qd[k])
+        gap, vel = pp.loop_gaps(peer, st["q"][k], st["qd"][k])
         assert gap < 1e-12 and vel < 1e-11
-        worst = max(worst, _rel(a[k], pp.forward_dynamics(peer, q[k], qd[k], u[k], d[k])))
+        worst = max(worst, _rel(st["a"][k], pp.forward_dynamics(peer, st["q"][k], st["qd"][k], u[k], d[k])))
     assert worst < 1e-8, worst
 
 
 UK = pr.build(delta.DESCRIPTION, route="uk")
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2))
-def _uk_run(s0, h, n):
-    """U-K plant under holding torques plus arm springs; Baumgarte + projection after each step.
-    Also returns the U-K and the screw-route accelerations at the initial state."""
+@functools.partial(jax.jit, static_argnums=(1, 2), **bc.FAST)
+def _uk_run(s0, h, n, u0, q0):
+    """U-K plant under the holding torques u0 plus arm springs; Baumgarte + projection after each step.
+    Also returns the U-K acceleration at the initial state."""
     p = delta.default_params()
-    P0, Pd0 = s0[UK.n_q - 3:UK.n_q], s0[2 * UK.n_q - 3:]
     plant = UK.plant()
-    u0 = ROBOT.inverse_dynamics(p, P0, jnp.zeros(3), jnp.zeros(3))
-    q0 = ROBOT.actuated_values(p, P0)
     act = jnp.asarray(UK._act_idx())
     torque = lambda s: u0 - 200.0 * (s[act] - q0)
     f = lambda t, s: plant.dynamics(p, s, torque(s), jnp.zeros(3))
@@ -101,15 +90,17 @@ def _uk_run(s0, h, n):
         return s, jnp.max(jnp.abs(UK.constraint_residual(p, s[:UK.n_q])))
 
     sN, res = jax.lax.scan(step, s0, None, length=n)
-    a_uk = f(0.0, s0)[-3:]  # moving (Ṗ ≠ 0), holding torques
-    a_screw = ROBOT.forward_dynamics(p, P0, Pd0, torque(s0))
-    return sN, res, a_uk, a_screw
+    return sN, res, f(0.0, s0)[-3:]  # moving (Ṗ ≠ 0), holding torques
 
 
 def test_uk_route_agrees_and_keeps_the_loops_closed_over_10_s():
     p = delta.default_params()
-    s0 = jax.jit(UK.plant().init_state)(p, jnp.array([0.05, -0.03, -0.95]), jnp.array([0.2, -0.1, 0.3]))
-    sN, res, a_uk, a_screw = _uk_run(s0, 5e-3, 2000)  # 10 s
+    P0, Pd0 = np.array([0.05, -0.03, -0.95]), np.array([0.2, -0.1, 0.3])
+    s0 = jax.jit(UK.plant().init_state)(p, jnp.asarray(P0), jnp.asarray(Pd0))
+    hold = bc.states("delta", p, [P0], [np.zeros(3)], [np.zeros(3)])
+    u0, q0 = hold["u_still"][0], hold["l"][0]
+    a_screw = bc.states("delta", p, [P0], [Pd0], [u0])["a"][0]  # the screw route at the same state
+    sN, res, a_uk = _uk_run(s0, 5e-3, 2000, jnp.asarray(u0), jnp.asarray(q0))  # 10 s
     assert _rel(a_uk, a_screw) < 1e-11  # branch chains + U-K = screw route
     assert float(np.max(np.asarray(res))) <= 1e-10
     assert np.all(np.isfinite(np.asarray(sN)))

@@ -15,21 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import built_common as bc
 from jaxrobot import export
-from jaxrobot.sim import rk4_step_rolled
-from jaxrobot.robots import descriptions as D
-from jaxrobot.robots import parallel as pr
 from jaxrobot.robots import rrc
 
 mujoco = pytest.importorskip("mujoco")
 
-DESC = D.rrc()
-ROBOT = pr.build(DESC)
-
-
-def _rel(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+ROBOT, DESC = bc.robot("rrc_built")
+_rel = bc.rel
 
 
 @pytest.fixture(scope="module")
@@ -67,22 +60,16 @@ def test_accelerations_match(model):
     idx = export.qpos_index(DESC)
     act = export.qpos_index(DESC)[[0, 2, 4]]  # θ_i1 of each limb in MuJoCo's order
     rng = np.random.default_rng(5)
-    fq, rmap = jax.jit(ROBOT.full_coordinates), jax.jit(ROBOT.rate_map)
-    fd = jax.jit(ROBOT.forward_dynamics)
-    fd_hand = jax.jit(rrc.reduced_forward_dynamics)
+    y, yd, u = rng.uniform(-0.05, 0.05, (5, 3)), rng.uniform(-0.2, 0.2, (5, 3)), rng.uniform(-3.0, 3.0, (5, 3))
+    st = bc.states("rrc_built", p, y, yd, u)
+    th1, th1d = st["q"][:, [0, 2, 4]], st["qd"][:, [0, 2, 4]]
+    ref = np.asarray(jax.jit(jax.vmap(rrc.reduced_forward_dynamics, (None, 0, 0, 0)), **bc.FAST)(ph, th1, th1d, u))
     worst = worst_hand = 0.0
-    for _ in range(5):
-        y = rng.uniform(-0.05, 0.05, 3)
-        yd = rng.uniform(-0.2, 0.2, 3)
-        u = rng.uniform(-3.0, 3.0, 3)
-        q = np.asarray(fq(p, jnp.asarray(y)))
-        qd = np.asarray(rmap(p, jnp.asarray(q)) @ yd)
-        _set_state(model, data, p, q, qd, u)
+    for k in range(len(y)):
+        _set_state(model, data, p, st["q"][k], st["qd"][k], u[k])
         assert np.max(np.abs(data.efc_pos)) < 1e-12  # a consistent state: the loops are closed
-        worst = max(worst, _rel(data.qacc[idx[-3:]], fd(p, jnp.asarray(y), jnp.asarray(yd), jnp.asarray(u))))
-        th1, th1d = q[[0, 2, 4]], qd[[0, 2, 4]]
-        ref = fd_hand(ph, jnp.asarray(th1), jnp.asarray(th1d), jnp.asarray(u))
-        worst_hand = max(worst_hand, _rel(data.qacc[act], ref))
+        worst = max(worst, _rel(data.qacc[idx[-3:]], st["a"][k]))
+        worst_hand = max(worst_hand, _rel(data.qacc[act], ref[k]))
     # measured ≈ 1.1e-4 (p̈) and 2.8e-4 (θ̈1, smaller entries): MuJoCo's softness, R = 1e-4 · invweight
     assert worst < 3e-4 and worst_hand < 6e-4
 
@@ -91,19 +78,16 @@ def test_open_loop_motion_matches(model):
     data = mujoco.MjData(model)
     p = ROBOT.default_params()
     idx = export.qpos_index(DESC)
-    y0 = jnp.array([0.02, -0.01, 0.015])
-    yd0 = jnp.array([0.10, -0.05, 0.08])
+    y0 = np.array([0.02, -0.01, 0.015])
+    yd0 = np.array([0.10, -0.05, 0.08])
     # holding torques + a constant offset: the platform accelerates away
-    u0 = np.asarray(jax.jit(ROBOT.inverse_dynamics)(p, y0, jnp.zeros(3), jnp.zeros(3))) + 0.5
-    q0 = np.asarray(jax.jit(ROBOT.full_coordinates)(p, y0))
-    qd0 = np.asarray(jax.jit(ROBOT.rate_map)(p, jnp.asarray(q0)) @ yd0)
-    _set_state(model, data, p, q0, qd0, u0)
+    st = bc.states("rrc_built", p, [y0, y0], [np.zeros(3), yd0], np.zeros((2, 3)))
+    u0 = st["u_still"][0] + 0.5
+    _set_state(model, data, p, st["q"][1], st["qd"][1], u0)
     for _ in range(200):  # 200 × 1e-4 s
         mujoco.mj_step(model, data)
-    s0 = jnp.concatenate([y0, yd0])
-    f = lambda t, s: ROBOT.plant().dynamics(p, s, jnp.asarray(u0), jnp.zeros(3))
-    sN = jax.jit(lambda s: jax.lax.fori_loop(0, 20, lambda i, s: rk4_step_rolled(f, s, 0.0, 1e-3), s))(s0)
-    moved = np.max(np.abs(np.asarray(sN[:3] - y0)))
-    err = np.max(np.abs(data.qpos[idx[-3:]] - np.asarray(sN[:3])))
+    sN, _ = bc.free_motion("rrc_built", p, y0, yd0, u0, 0.0, st["l"][0], 1e-3, 20)  # RK4, 20 × 1 ms
+    moved = np.max(np.abs(sN[:3] - y0))
+    err = np.max(np.abs(data.qpos[idx[-3:]] - sN[:3]))
     assert moved > 1e-3  # it did move
     assert err < 1e-4 * moved

@@ -1,7 +1,11 @@
-"""The parallel-robot builder (jaxrobot.robots.parallel) against the hand-written robots and itself.
+"""The parallel-robot builder (jaxrobot.robots.parallel) against the hand-written robots, Pinocchio and itself.
 
 - the builder's 3UPS/PU and 3-RRC agree with robots/ups_pu.py and robots/rrc.py (written
   independently, from MODELS.md) to 1e-10 relative at 128 random states;
+- and with Pinocchio's ``constraintDynamics`` of a Pinocchio model built from the same
+  description (experiments/peers/pinocchio_parallel.py: S cuts as 3D contacts, the
+  3-RRC's C cuts as prismatic sleeves on the platform with 3D contacts) to 1e-8
+  relative at 128 random consistent states;
 - the screw route and the branch-chain + Udwadia–Kalaba route agree to round-off;
 - the closed-form UPS-leg sums agree with the autodiff screw Jacobians;
 - the implicit-function FK gradient matches central differences;
@@ -10,6 +14,7 @@
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -19,73 +24,118 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import built_common as bc
 from jaxrobot.robots import descriptions as D
 from jaxrobot.robots import parallel as pr
 from jaxrobot.robots import rrc, ups_pu
 
 N_STATES = 128
-
-
-def _rel(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+FAST = bc.FAST
+_rel = bc.rel
 
 
 @pytest.fixture(scope="module")
 def ups_built():
-    return pr.build(D.ups_pu())
+    return bc.robot("ups_pu_built")[0]
 
 
-def _ups_states(key, n):
+def _ups_inputs(key, n):
     k = jax.random.split(key, 5)
     x = jnp.stack([jax.random.uniform(k[0], (n,), minval=0.40, maxval=0.65),
                    *jax.random.uniform(k[1], (2, n), minval=-0.3, maxval=0.3)], -1)
-    return x, jax.random.normal(k[2], (n, 3)), 40 * jax.random.normal(k[3], (n, 3)), jax.random.normal(k[4], (n, 3))
+    return tuple(np.asarray(v) for v in (x, jax.random.normal(k[2], (n, 3)), 40 * jax.random.normal(k[3], (n, 3)),
+                                         jax.random.normal(k[4], (n, 3))))
 
 
-def test_ups_pu_builder_matches_hand_written(ups_built):
-    x, xd, tau, d = _ups_states(jax.random.PRNGKey(0), N_STATES)
-    pb, ph = ups_built.default_params(), ups_pu.default_params()
+UPS_FRICTION = (0.0, 5.0)  # viscous leg friction of the two halves of the states [N s/m]
+
+
+@functools.cache
+def _ups_states():
+    """128 states (two halves, frictionless and with leg friction) of the builder's 3UPS/PU."""
+    x, xd, tau, d = _ups_inputs(jax.random.PRNGKey(0), N_STATES)
+    pb = bc.robot("ups_pu_built")[0].default_params()
+    halves = []
+    for h, c in enumerate(UPS_FRICTION):
+        sl = slice(h * N_STATES // 2, (h + 1) * N_STATES // 2)
+        params = pr.with_friction(pb, viscous=c)
+        halves.append((params, (x[sl], xd[sl], tau[sl], d[sl]), bc.states("ups_pu_built", params, x[sl], xd[sl], tau[sl], d[sl])))
+    return halves
+
+
+@functools.partial(jax.jit, **FAST)
+def _ups_hand(ph, x, xd, tau, d):
+    one = lambda x, xd, tau, d: (ups_pu.forward_dynamics(ph, x, xd, tau, d), ups_pu.leg_lengths(ph, x),
+                                 ups_pu.actuation_jacobian(ph, x))
+    return jax.vmap(one)(x, xd, tau, d)
+
+
+def test_ups_pu_builder_matches_hand_written():
     # friction on half the samples: it enters both as J^T (tau - c J xd)
-    c = jnp.where(jnp.arange(N_STATES) % 2 == 0, 0.0, 5.0)
-
-    def both(x, xd, tau, d, c):
-        built = (ups_built.forward_dynamics(pr.with_friction(pb, viscous=c), x, xd, tau, d),
-                 ups_built.actuated_values(pb, x), ups_built.actuation_jacobian(pb, x))
-        hand = (ups_pu.forward_dynamics(ph._replace(leg_friction=c), x, xd, tau, d),
-                ups_pu.leg_lengths(ph, x), ups_pu.actuation_jacobian(ph, x))
-        return built, hand
-
-    built, hand = jax.jit(jax.vmap(both))(x, xd, tau, d, c)
-    assert _rel(built[0], hand[0]) < 1e-10
-    assert _rel(built[1], hand[1]) < 1e-12
-    assert _rel(built[2], hand[2]) < 1e-12
+    for c, (_, inputs, built) in zip(UPS_FRICTION, _ups_states()):
+        a, l, J = _ups_hand(ups_pu.default_params(leg_friction=c), *inputs)
+        assert _rel(built["a"], a) < 1e-10
+        assert _rel(built["l"], l) < 1e-12
+        assert _rel(built["J"], J) < 1e-12
 
 
-def test_rrc_builder_matches_hand_written():
-    rb = pr.build(D.rrc())
-    pb, ph = rb.default_params(), rrc.without_friction(rrc.default_params())
+def _pinocchio_worst(desc, params, inputs, built):
+    """Worst relative ÿ difference against Pinocchio over the states (each checked consistent there)."""
+    from experiments.peers import pinocchio_parallel as pp
+
+    peer = pp.build(desc, params)
+    _, _, u, d = inputs
+    worst = 0.0
+    for k in range(len(u)):
+        gap, vel = pp.loop_gaps(peer, built["q"][k], built["qd"][k])
+        assert gap < 1e-12 and vel < 1e-11  # the tree state closes every loop
+        worst = max(worst, _rel(built["a"][k], pp.forward_dynamics(peer, built["q"][k], built["qd"][k], u[k], d[k])))
+    return worst
+
+
+def test_ups_pu_builder_matches_pinocchio():
+    pytest.importorskip("pinocchio")
+    desc = bc.robot("ups_pu_built")[1]
+    worst = max(_pinocchio_worst(desc, params, inputs, built) for params, inputs, built in _ups_states())
+    assert worst < 1e-8, worst
+
+
+@functools.cache
+def _rrc_states():
+    """128 frictionless states of the builder's 3-RRC (ṗ from the hand-written θ̇1) and the
+    hand-written robot's own U-K motion in its coordinates."""
+    pb, ph = bc.robot("rrc_built")[0].default_params(), rrc.without_friction(rrc.default_params())
     k = jax.random.split(jax.random.PRNGKey(1), 3)
     p = jax.random.uniform(k[0], (N_STATES, 3), minval=-0.07, maxval=0.07)
     th1d = 0.5 * jax.random.normal(k[1], (N_STATES, 3))
     tau = jax.random.normal(k[2], (N_STATES, 3))
+    th1, pd, pdd = (np.asarray(v) for v in _rrc_hand(ph, p, th1d, tau))
+    inputs = (np.asarray(p), pd, np.asarray(tau), np.zeros((N_STATES, 3)))
+    return pb, inputs, bc.states("rrc_built", pb, *inputs), th1, pdd
 
-    def hand(p, th1d, tau):  # rrc.py's own U-K motion in its own coordinates
+
+@functools.partial(jax.jit, **FAST)
+def _rrc_hand(ph, p, th1d, tau):
+    def one(p, th1d, tau):  # rrc.py's own U-K motion in its own coordinates
         q = rrc.inverse_kinematics(ph, p)
         qd = rrc.passive_rate_map(ph, q) @ th1d
         qdd, _, _ = rrc.uk_dynamics(ph, q, qd, tau, friction=False)
-        return qd[6:9], qdd[6:9]
-
-    pd, pdd = jax.jit(jax.vmap(hand))(p, th1d, tau)
-    built = jax.jit(jax.vmap(rb.forward_dynamics, (None, 0, 0, 0)))(pb, p, pd, tau)
-    assert _rel(built, pdd) < 1e-10
-    th1 = jax.jit(jax.vmap(rb.actuated_values, (None, 0)))(pb, p)
-    assert _rel(th1, p_to_theta(ph, p)) < 1e-12
+        return q[0:6:2], qd[6:9], qdd[6:9]
+    return jax.vmap(one)(p, th1d, tau)
 
 
-@jax.jit
-def p_to_theta(ph, p):
-    return jax.vmap(lambda v: rrc.inverse_kinematics(ph, v)[0:6:2])(p)
+def test_rrc_builder_matches_hand_written():
+    _, _, built, th1, pdd = _rrc_states()
+    assert _rel(built["a"], pdd) < 1e-10
+    assert _rel(built["l"], th1) < 1e-12
+
+
+def test_rrc_builder_matches_pinocchio():
+    # the C cuts: Pinocchio sleeves (prismatic along the cut axis on the platform) with 3D contacts
+    pytest.importorskip("pinocchio")
+    pb, inputs, built, _, _ = _rrc_states()
+    worst = _pinocchio_worst(bc.robot("rrc_built")[1], pb, inputs, built)
+    assert worst < 1e-8, worst
 
 
 def test_screw_and_uk_routes_agree(ups_built):
@@ -93,9 +143,9 @@ def test_screw_and_uk_routes_agree(ups_built):
     # tests/test_delta.py compares the full U-K plant dynamics
     uk = pr.build(D.ups_pu(), route="uk")
     pb = ups_built.default_params()
-    x, xd, tau, d = _ups_states(jax.random.PRNGKey(2), 4)
-    both = lambda *a: (ups_built.forward_dynamics(pb, *a), uk.forward_dynamics(pb, *a))
-    a_screw, a_red = jax.jit(jax.vmap(both))(x, xd, tau, d)
+    x, xd, tau, d = _ups_inputs(jax.random.PRNGKey(2), 4)
+    a_screw = bc.states("ups_pu_built", pb, x, xd, tau, d)["a"]
+    a_red = jax.jit(jax.vmap(uk.forward_dynamics, (None, 0, 0, 0, 0)), **FAST)(pb, x, xd, tau, d)
     assert _rel(a_red, a_screw) < 1e-11
 
 
@@ -105,7 +155,7 @@ def test_closed_form_ups_sums_match_autodiff_screw_jacobians(ups_built):
     yd = jnp.array([0.1, -0.4, 0.6])
     xi = jnp.array([0.3, -0.1, 0.2, 0.05, 0.02, -0.04])
     closed, generic, Js = jax.jit(lambda y, yd: (rb.mass_bias(p, y, yd), rb.mass_bias_generic(p, y, yd),
-                                                 rb.screw_jacobians(p, y)))(y, yd)
+                                                 rb.screw_jacobians(p, y)), **FAST)(y, yd)
     assert _rel(closed[0], generic[0]) < 1e-13 and _rel(closed[1], generic[1]) < 1e-13
     # the 6x6 body screw Jacobians map the platform twist to each leg body's twist:
     # the lower leg's com moves at (e1/l) P v_B (MODELS.md 1, written out here)
@@ -121,13 +171,13 @@ def test_closed_form_ups_sums_match_autodiff_screw_jacobians(ups_built):
 
 
 def test_forward_kinematics_round_trip_and_implicit_gradient():
-    rb = pr.build(D.stewart())
+    rb = bc.robot("stewart")[0]
     p = rb.default_params()
     y = jnp.array([0.02, -0.03, 0.48, 0.04, -0.05, 0.08])
     h = 1e-6
     steps = jnp.concatenate([jnp.zeros((1, 6)), h * jnp.eye(6), -h * jnp.eye(6)])
 
-    @jax.jit
+    @functools.partial(jax.jit, **FAST)
     def run(y):
         l = rb.actuated_values(p, y)
         ys = jax.vmap(lambda dl: rb.forward_kinematics(p, l + dl))(steps)
@@ -189,7 +239,7 @@ def test_docs_your_own_robot_example_runs(capsys):
     # height w.r.t. the platform mass; check the printed gradient by central differences
     assert "gradient" in out
     grad = scope["grad"]
-    f = scope["final_height"]
+    f = lambda m: scope["height_and_grad"](m)[0]  # the example's compiled function
     h = 1e-4
     fd = (f(scope["mass"] + h) - f(scope["mass"] - h)) / (2 * h)
     assert abs(float(grad) - float(fd)) < 1e-6 * max(1.0, abs(float(fd)))

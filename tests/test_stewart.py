@@ -3,27 +3,23 @@
 Independent references: the sanity figures of MODELS.md §5.1; Pinocchio's
 ``constraintDynamics`` of a Pinocchio model built from the same description
 (experiments/peers/pinocchio_parallel.py); MuJoCo on the exported MJCF
-(jaxrobot.export); conservation of energy.
+(jaxrobot.export). Energy conservation and the loop closure over a free motion:
+tests/test_built_invariants.py.
 """
 from __future__ import annotations
-
-import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import built_common as bc
 from jaxrobot import robots
 from jaxrobot.robots import stewart
-from jaxrobot.sim import rk4_step_rolled
 
 ROBOT = stewart.ROBOT
 HOME = jnp.asarray(stewart.HOME)
-
-
-def _rel(a, b):
-    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(np.asarray(b))))
+_rel = bc.rel
 
 
 def test_sanity_figures():
@@ -49,9 +45,9 @@ def test_sanity_figures():
         A = 0.40 * np.array([np.cos(np.radians(pa)), np.sin(np.radians(pa)), 0])
         b = 0.25 * np.array([np.cos(np.radians(pb)), np.sin(np.radians(pb)), 0])
         assert abs(np.linalg.norm(xn[:3] + Rm @ b - A) - l[i]) < 1e-14
-    J, u, G = jax.jit(lambda y: (ROBOT.actuation_jacobian(p, y), ROBOT.inverse_dynamics(p, y, 0 * y, 0 * y),
-                                 jax.grad(lambda v: ROBOT.energy(p, v, 0 * v)[1])(y)))(HOME)
-    J, u = np.asarray(J), np.asarray(u)
+    st = bc.states("stewart", p, [HOME], [np.zeros(6)], [np.zeros(6)])
+    J, u = st["J"][0], st["u_still"][0]
+    G = jax.jit(jax.grad(lambda v: ROBOT.energy(p, v, 0 * v)[1]), **bc.FAST)(HOME)
     assert abs(np.linalg.cond(J) - 7.66) < 0.005
     assert np.all(np.abs(u - 14.56) < 0.005)
     # statics by virtual work: Jᵀ u balances the weights (G = ∂V/∂y, V = g Σ m z_c)
@@ -69,14 +65,6 @@ def _random_states(n, seed=0):
     return y, yd, u, d
 
 
-@jax.jit
-def _ours(params, y, yd, u, d):
-    def one(y, yd, u, d):
-        q = ROBOT.full_coordinates(params, y)
-        return q, ROBOT.rate_map(params, q) @ yd, ROBOT.forward_dynamics(params, y, yd, u, d)
-    return jax.vmap(one)(y, yd, u, d)
-
-
 def test_matches_pinocchio_constrained_dynamics():
     pytest.importorskip("pinocchio")
     from experiments.peers import pinocchio_parallel as pp
@@ -84,47 +72,15 @@ def test_matches_pinocchio_constrained_dynamics():
     params = stewart.default_params()
     params = params._replace(viscous=params.viscous + 3.0)  # friction on: both sides apply −c l̇
     y, yd, u, d = _random_states(128)
-    q, qd, a = (np.asarray(v) for v in _ours(params, *map(jnp.asarray, (y, yd, u, d))))
+    st = bc.states("stewart", params, y, yd, u, d)
     peer = pp.build(stewart.DESCRIPTION, params)
     worst = 0.0
     for k in range(len(y)):
-        gap, vel = pp.loop_gaps(peer, q[k], qd[k])
+        gap, vel = pp.loop_gaps(peer, st["q"][k], st["qd"][k])
         assert gap < 1e-12 and vel < 1e-12  # the tree state closes every loop
-        a_pin = pp.forward_dynamics(peer, q[k], qd[k], u[k], d[k])
-        worst = max(worst, _rel(a[k], a_pin))
+        a_pin = pp.forward_dynamics(peer, st["q"][k], st["qd"][k], u[k], d[k])
+        worst = max(worst, _rel(st["a"][k], a_pin))
     assert worst < 1e-8, worst
-
-
-@functools.partial(jax.jit, static_argnums=(1, 2))
-def _spring_run(s0, h, n):
-    """Free frictionless motion: leg forces = home holding force − k (l − l0) (a conservative spring)."""
-    p = stewart.default_params()
-    u0 = ROBOT.inverse_dynamics(p, HOME, jnp.zeros(6), jnp.zeros(6))
-    l0, k = ROBOT.actuated_values(p, HOME), 1000.0
-
-    def energy(s):
-        T, V = ROBOT.energy(p, s[:6], s[6:])
-        l = ROBOT.actuated_values(p, s[:6])
-        return T + V - u0 @ l + 0.5 * k * jnp.sum((l - l0) ** 2)
-
-    f = lambda t, s: ROBOT.plant().dynamics(p, s, u0 - k * (ROBOT.actuated_values(p, s[:6]) - l0), jnp.zeros(6))
-
-    def step(s, _):
-        s = rk4_step_rolled(f, s, 0.0, h)
-        return s, energy(s)
-
-    sN, E = jax.lax.scan(step, s0, None, length=n)
-    return energy(s0), E, sN
-
-
-def test_energy_of_free_motion_is_conserved():
-    s0 = jnp.concatenate([HOME, jnp.array([0.02, -0.01, 0.03, 0.1, -0.05, 0.08])])
-    E0, E, sN = _spring_run(s0, 2e-3, 1000)  # 2 s
-    drift = float(np.max(np.abs(np.asarray(E) - float(E0))))
-    assert drift <= 1e-9 * abs(float(E0)), (drift, float(E0))
-    T0 = float(ROBOT.energy(stewart.default_params(), s0[:6], s0[6:])[0])
-    assert drift <= 1e-6 * T0  # also small against the energy that moves
-    assert np.max(np.abs(np.asarray(sN[:6]) - np.asarray(HOME))) < 0.02  # it stayed near home
 
 
 def test_mujoco_on_the_exported_mjcf():
@@ -136,28 +92,28 @@ def test_mujoco_on_the_exported_mjcf():
     idx = export.qpos_index(stewart.DESCRIPTION)
     p = stewart.default_params()
     y, yd, u, _ = _random_states(5, seed=3)
-    q, qd, a = (np.asarray(v) for v in _ours(p, *map(jnp.asarray, (y, yd, u, np.zeros_like(u)))))
+    st = bc.states("stewart", p, y, yd, u)
     for k in range(len(y)):
-        data.qpos[idx], data.qvel[idx] = q[k], qd[k]
+        data.qpos[idx], data.qvel[idx] = st["q"][k], st["qd"][k]
         data.ctrl[:] = 0.0
         data.ctrl[:6] = u[k]
         mujoco.mj_forward(m, data)
         # impedance 0.9999: MuJoCo's loop closure yields 1e-4 of the constraint force
-        assert _rel(data.qacc[idx[-6:]], a[k]) < 3e-4
-    # 20 ms open loop from home + velocity, holding forces: same motion to 1e-4 of the displacement
-    u0 = np.asarray(jax.jit(ROBOT.inverse_dynamics)(p, HOME, jnp.zeros(6), jnp.zeros(6))) + 5.0
-    s0 = jnp.concatenate([HOME, jnp.array([0.05, -0.02, 0.04, 0.3, -0.2, 0.25])])
-    q0 = np.asarray(jax.jit(ROBOT.full_coordinates)(p, HOME))
-    data.qpos[idx], data.qvel[idx] = q0, np.asarray(jax.jit(ROBOT.rate_map)(p, jnp.asarray(q0)) @ s0[6:])
+        assert _rel(data.qacc[idx[-6:]], st["a"][k]) < 3e-4
+    # 20 ms open loop from home + velocity, holding forces + 5 N: same motion to 1e-4 of the displacement
+    v0 = np.array([0.05, -0.02, 0.04, 0.3, -0.2, 0.25])
+    st = bc.states("stewart", p, [HOME, HOME], [np.zeros(6), v0], np.zeros((2, 6)))
+    u0 = st["u_still"][0] + 5.0
+    data.qpos[idx], data.qvel[idx] = st["q"][1], st["qd"][1]
     data.ctrl[:] = 0.0
     data.ctrl[:6] = u0
     mujoco.mj_forward(m, data)
     for _ in range(200):  # 200 × 1e-4 s
         mujoco.mj_step(m, data)
-    f = lambda t, s: ROBOT.plant().dynamics(p, s, jnp.asarray(u0), jnp.zeros(6))
-    sN = jax.jit(lambda s: jax.lax.fori_loop(0, 20, lambda i, s: rk4_step_rolled(f, s, 0.0, 1e-3), s))(s0)
-    moved = np.max(np.abs(np.asarray(sN[:6] - s0[:6])))
-    assert np.max(np.abs(data.qpos[idx[-6:]] - np.asarray(sN[:6]))) < 1e-4 * moved
+    sN, _ = bc.free_motion("stewart", p, HOME, v0, u0, 0.0, st["l"][0], 1e-3, 20)  # RK4, 20 × 1 ms
+    moved = np.max(np.abs(sN[:6] - np.asarray(HOME)))
+    assert moved > 1e-3
+    assert np.max(np.abs(data.qpos[idx[-6:]] - sN[:6])) < 1e-4 * moved
 
 
 def test_scenario_s_and_default_gains_run():

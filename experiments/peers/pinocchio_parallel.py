@@ -9,15 +9,29 @@ parallel to the base frame at home, so placements are translations), Pinocchio's
 joint value ``q − home``. Bodies are appended to their link's joint with their
 mass, centre of mass and inertia at home. Each ``S`` cut is a
 ``RigidConstraintModel(CONTACT_3D)`` between the leg's last joint frame (at the
-cut point) and the platform point; forward dynamics is
+cut point) and the platform point. A ``("C", axis)`` cut (the leg's end on the
+line through the anchor along ``axis``, turning freely about it; a non-rotating
+platform) is a *sleeve*: a ``JointModelPrismaticUnaligned(axis)`` child of the
+platform's last joint, placed at the leg's end at home, with a ``CONTACT_3D``
+between its origin and the leg's end: the 3 rows and the slide's coordinate leave
+the cut's 2 constraints, full rank. A C joint as a massless composite (R + P) body
+instead would make the tree's mass matrix singular (Pinocchio's KKT Cholesky
+eliminates the joint block first) and its 6D weld to the platform rank-deficient
+(the rotation rows about the two axes ⊥ ``axis`` vanish identically). The sleeve
+carries a point mass borrowed from the leg's last link at the leg's end
+(``jaxrobot.export._split_end_mass``: same total mass, com and inertia, an exact
+rigid-body equivalence, since a point mass at a point the sleeve shares with the
+leg has no rotational inertia to tell the two bodies apart). Forward dynamics is
 ``pinocchio.constraintDynamics`` (KKT with the contact Cholesky, proximal
 ``mu = 0``: exact). Generalized forces: ``u − c q̇ − f_c tanh(q̇/v_s)`` on the
 actuated joints, the disturbance ``d`` on the platform chain's joints (its
 virtual work is ``δyᵀ d``).
 
 The tree state of a pose comes from the caller's full coordinates (the robot's
-``full_coordinates`` and ``rate_map``); :func:`loop_gaps` measures the loop
-closures in Pinocchio so a test can check that the state is consistent.
+``full_coordinates`` and ``rate_map``); the sleeves' slides and rates are computed
+here, in Pinocchio (the leg end's offset from the sleeve's zero along the axis).
+:func:`loop_gaps` measures the loop closures in Pinocchio so a test can check that
+the state is consistent.
 """
 from __future__ import annotations
 
@@ -37,6 +51,7 @@ class PinocchioParallel(NamedTuple):
     actuated: np.ndarray  # (n_act,) Pinocchio v indices of the actuated joints
     platform_v: np.ndarray  # (n,) Pinocchio v index of coordinate y_j
     friction: tuple  # (viscous (n_act,), coulomb (n_act,), v_s)
+    sleeves: tuple = ()  # per C cut: (leg joint id, its end placement, sleeve joint id, world axis (3,))
 
 
 def build(desc, params=None) -> PinocchioParallel:
@@ -65,16 +80,37 @@ def build(desc, params=None) -> PinocchioParallel:
         return ids, point
 
     st = pr._structure(desc)
-    plat_ids, plat_pts = add_chain(st.plat_kinds, params.platform, st.plat_body_links)
-    leg_ids = [add_chain(st.leg_kinds[i], params.legs[i], st.leg_body_links[i]) for i in range(len(desc.legs))]
     end, anchor, origin = (np.asarray(v, float) for v in (params.end, params.anchor, params.origin))
-    cms = pin.StdVec_RigidConstraintModel()
-    for i, (ids, pts) in enumerate(leg_ids):
+    plat_ids, plat_pts = add_chain(st.plat_kinds, params.platform, st.plat_body_links)
+    # the sleeves right after the platform chain: Pinocchio's algorithms need every subtree's
+    # velocity indices contiguous (parents before children is not enough)
+    leg_chains, sleeves = [], []
+    for i in range(len(desc.legs)):
+        cp, links = params.legs[i], st.leg_body_links[i]
         if st.leg_cut[i] != "S":
-            raise ValueError(f"leg {desc.legs[i].name!r}: only S cuts have a Pinocchio peer here")
+            from jaxrobot.export import _split_end_mass
+
+            if any(k == "R" for k in st.plat_kinds):
+                raise ValueError(f"leg {desc.legs[i].name!r}: a C cut needs a non-rotating platform")
+            cp, links, m_s = _split_end_mass(cp, links, end[i])
+            ax = np.asarray(st.leg_cut[i][1], float)
+            ax = ax / np.linalg.norm(ax)
+            sid = model.addJoint(plat_ids[-1], pin.JointModelPrismaticUnaligned(ax),
+                                 pin.SE3(np.eye(3), end[i] - plat_pts[-1]), f"sleeve{i}")
+            model.appendBodyToJoint(sid, pin.Inertia(float(m_s), np.zeros(3), np.zeros((3, 3))), pin.SE3.Identity())
+            sleeves.append((i, sid, ax))
+        leg_chains.append((cp, links))
+    leg_ids = [add_chain(st.leg_kinds[i], cp, links) for i, (cp, links) in enumerate(leg_chains)]
+    cms = pin.StdVec_RigidConstraintModel()
+    sleeve_of = {i: (sid, ax) for i, sid, ax in sleeves}
+    for i, (ids, pts) in enumerate(leg_ids):
+        if st.leg_cut[i] == "S":
+            other, at = plat_ids[-1], origin + anchor[i] - plat_pts[-1]
+        else:
+            other, at = sleeve_of[i][0], np.zeros(3)
         cms.append(pin.RigidConstraintModel(
             pin.ContactType.CONTACT_3D, model, ids[-1], pin.SE3(np.eye(3), end[i] - pts[-1]),
-            plat_ids[-1], pin.SE3(np.eye(3), origin + anchor[i] - plat_pts[-1]), pin.ReferenceFrame.LOCAL))
+            other, pin.SE3(np.eye(3), at), pin.ReferenceFrame.LOCAL))
     data = model.createData()
     cds = pin.StdVec_RigidConstraintData()
     for c in cms:
@@ -93,15 +129,30 @@ def build(desc, params=None) -> PinocchioParallel:
         y_index[c], y_home[c] = plat_q[k], plat_home[k]
     actuated = np.array([model.joints[leg_ids[i][0][k]].idx_v for i, k in st.actuated])
     friction = (np.asarray(params.viscous, float), np.asarray(params.coulomb, float), float(params.v_s))
+    sleeve_rows = tuple((leg_ids[i][0][-1], pin.SE3(np.eye(3), end[i] - leg_ids[i][1][-1]), sid, ax)
+                        for i, sid, ax in sleeves)
     return PinocchioParallel(model, data, cms, cds, settings, np.array(q_index + y_index), np.array(home + y_home),
-                             actuated, np.array(y_index), friction)
+                             actuated, np.array(y_index), friction, sleeve_rows)
 
 
 def tree_state(robot: PinocchioParallel, q, qd) -> tuple[np.ndarray, np.ndarray]:
     """Pinocchio (q, v) of the toolkit's full coordinates and rates ``(q_legs…, y)``."""
+    import pinocchio as pin
+
     qp, vp = np.zeros(robot.model.nq), np.zeros(robot.model.nv)
     qp[robot.q_index] = np.asarray(q, float) - robot.home
     vp[robot.q_index] = np.asarray(qd, float)
+    if robot.sleeves:  # slides at zero: each sleeve's value is the leg end's offset along its axis
+        data = robot.model.createData()
+        pin.forwardKinematics(robot.model, data, qp, vp)
+        for leg_joint, at, sid, ax in robot.sleeves:
+            end = data.oMi[leg_joint] * at
+            v_end = end.rotation @ at.actInv(data.v[leg_joint]).linear
+            zero = data.oMi[sid]
+            v_zero = zero.rotation @ data.v[sid].linear
+            j = robot.model.joints[sid]
+            qp[j.idx_q] = ax @ (end.translation - zero.translation)
+            vp[j.idx_v] = ax @ (v_end - v_zero)
     return qp, vp
 
 

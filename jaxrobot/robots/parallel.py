@@ -862,10 +862,26 @@ class Robot:
     def _split_A(self, A):
         return A[:, :-self.n], A[:, -self.n:]
 
+    def _cut_rows(self):
+        off = np.cumsum((0,) + tuple(3 if c == "S" else 2 for c in self._st.leg_cut))
+        return [slice(int(off[i]), int(off[i + 1])) for i in range(len(self._st.leg_cut))]
+
     def _solve_legs(self, A_l, rhs):
-        if A_l.shape[0] == A_l.shape[1]:
-            return jnp.linalg.solve(A_l, rhs)
-        return jnp.linalg.pinv(A_l) @ rhs
+        """``A_l⁻¹ rhs`` (rhs (m,) or (m, k)) leg by leg: leg i's cut rows depend only on its own
+        joints, so ``A_l`` is block diagonal; each block by the unrolled LU of
+        :mod:`jaxrobot.linalg` (no LAPACK), a non-square block by its normal equations (the
+        pseudo-inverse of a full-rank block: least squares or least norm)."""
+        out = []
+        for rows, cols in zip(self._cut_rows(), self._leg_slices()):
+            Ai, bi = A_l[rows, cols], rhs[rows]
+            m, k = Ai.shape
+            if m == k:
+                out.append(linalg.solve(Ai, bi))
+            elif m > k:
+                out.append(linalg.solve_spd(Ai.T @ Ai, Ai.T @ bi))
+            else:
+                out.append(Ai.T @ linalg.solve_spd(Ai @ Ai.T, bi))
+        return jnp.concatenate(out)
 
     def rate_map(self, params: Params, q: Array) -> Array:
         """``T_q`` (n_q, n): ``q̇ = T_q ẏ`` on the constraint manifold."""
