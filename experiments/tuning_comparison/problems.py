@@ -36,7 +36,7 @@ class ContestProblem(NamedTuple):
 PROBLEMS = {
     # low-dimensional: the CLI's default design variables of HCLSMC + observer (10 names, 30 scalars)
     "ups_pu_hclsmc_observer": ContestProblem(
-        "ups_pu", "hclsmc_observer", "", "forward",
+        "ups_pu", "hclsmc_observer", "", "reverse",
         "3UPS/PU, HCLSMC + observer, the CLI's default design variables (ω, ρ, k1, k2, β, L, κ, k1o, k2o, βo per leg)"),
     # high-dimensional: NN-TSMC with the CLI's default set (rates + per-neuron RBF widths)
     "rrc_nn_tsmc": ContestProblem(

@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="initial search scale in θ (log units for log variables): CMA-ES σ0, random-search σ, "
                         "the gradient's first step; default %(default)s")
     p.add_argument("--grad-mode", default=None, choices=["reverse", "forward"],
-                   help="override the problems' gradient mode (default: forward for 3UPS/PU, reverse for 3-RRC)")
+                   help="override the problems' gradient mode (default reverse: measured cheaper than forward on both robots)")
     p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "tuning_comparison"))
     p.add_argument("--fresh", action="store_true", help="recompute runs whose result files exist")
     p.add_argument("--docs", action="store_true",
