@@ -19,7 +19,7 @@ from experiments.tuning_comparison import problems as PR
 from tuning import argtypes as at
 
 DEFAULT_PROBLEM = "ups_pu_hclsmc_observer"
-FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc", "rrc_nn_tsmc_rates")
+FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc")  # rrc_nn_tsmc_rates: --problems (another ~20 min)
 READ_OFFS = (400, 2000, 8000)
 VERSION = 1  # bump when a method's rules change: older result files are then recomputed
 
