@@ -339,6 +339,7 @@ def main(argv=None) -> int:
                 definition="median warm time of the jitted value-and-gradient / median warm time of the jitted "
                            "forward loss of the same training batch (5 interleaved repeats)"),
             curves={m: [results[m][s]["curve"] for s in range(args.seeds)] for m in methods},
+            runs_wall_s={m: [results[m][s]["run_s"] for s in range(args.seeds)] for m in methods},
         )
         curves_all[pname] = metrics["problems"][pname]
     first = metrics["problems"][args.problems[0]]["budgets"][_budget_key(args.budget)]["methods"]

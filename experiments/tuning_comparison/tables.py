@@ -2,6 +2,8 @@
 ``--docs`` docs/results/tuning_comparison.md)."""
 from __future__ import annotations
 
+import os
+
 from experiments.common import write_table
 
 
@@ -104,5 +106,13 @@ def write(metrics: dict, out: str, docs_path: str | None, command: str) -> str:
             "the budget on most seeds; in brackets the seeds that got there).", ""]
     for name, p in metrics["problems"].items():
         text.append(problem_table(name, p, reads))
+        text.append(f"Figure: `{out}/loss_vs_rollouts_{name}.png`.\n")
+    load = metrics.get("load_average_at_end")
+    runs = sum(sum(v) for p in metrics["problems"].values() for v in p.get("runs_wall_s", {}).values())
+    text.append(f"The runs took {runs / 60:.0f} min of wall time in all (per-run times, without compiling and "
+                f"set-up; this invocation {metrics['wall_time_s'] / 60:.0f} min: runs already on disk are not "
+                f"recomputed)"
+                + ("" if not load else f"; load average at the end {load[0]:.1f} on this machine's "
+                   f"{os.cpu_count()} cores") + ".\n")
     return write_table(out, "\n".join(text), docs_path, "Tuning comparison: gradient vs CMA-ES, random search, TPE",
                        command)
