@@ -56,7 +56,7 @@ def test_every_method_respects_the_budget_and_keeps_the_training_best(method):
     many, one, vg = _oracles(a, calls)
     x0 = np.zeros(4)
     rec = M.Recorder(100, 4, 2.5, x0, float(np.sum(a ** 2)), many, one, vg)
-    kw = {} if method == "gradient" else dict(chunk=6)
+    kw = {} if method in M.GRADIENT_METHODS else dict(chunk=6)
     M.METHODS[method](rec, lo, hi, 0, **kw)
     assert rec.cost <= 100 + 1e-9
     costs = [c for c, _, _ in rec.trail]
@@ -72,7 +72,7 @@ def test_every_method_respects_the_budget_and_keeps_the_training_best(method):
         # the quadratic is solved: projected L-BFGS reaches the box-constrained minimiser
         np.testing.assert_allclose(rec.best_x, np.clip(a, lo, hi), atol=1e-6)
         assert rec.counts["gradients"] >= 2
-    else:
+    elif method not in M.GRADIENT_METHODS:
         assert all(k == 6 for k in calls)  # one call per chunk of 6 candidates
         assert rec.counts["evaluations"] == 100 // 4
 

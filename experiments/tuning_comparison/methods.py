@@ -183,6 +183,32 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
         return
 
 
+def adam(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, lr: float = 0.05,
+         info: Optional[dict] = None) -> None:
+    """The tuning CLI's optimiser as it stands (``tuning.trainer.make_optimizer``: global-norm clip
+    1, Adam with a cosine schedule from ``lr`` to 0.3·lr over the iterations the budget buys at
+    the measured r, skipped non-finite updates) with the projection after every step. A hand-set
+    learning rate: the reference the line search is measured against (not in the default set)."""
+    import jax.numpy as jnp
+
+    from tuning import trainer
+
+    cfg = trainer.TrainConfig(iterations=max(1, int(rec.budget // (rec.batch * rec.ratio))), learning_rate=lr)
+    opt = trainer.make_optimizer(cfg)
+    x = _clip(rec.best_x.copy(), lo, hi)
+    state = opt.init(jnp.asarray(x))
+    info = info if info is not None else {}
+    info.update(iterations=0, learning_rate=lr)
+    try:
+        while True:
+            _, g = rec.value_and_grad(x)
+            updates, state = opt.update(jnp.asarray(g), state, jnp.asarray(x))
+            x = _clip(x + np.asarray(updates), lo, hi)
+            info["iterations"] += 1
+    except OutOfBudget:
+        return
+
+
 def popsize(n_parameters: int) -> int:
     """CMA-ES's default population 4 + ⌊3 ln P⌋ (also the chunk of the other black-box methods)."""
     return 4 + int(3 * math.log(n_parameters))
@@ -258,7 +284,9 @@ def tpe(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, chunk: int = 8,
             return
 
 
-METHODS = {"gradient": gradient, "cma_es": cma_es, "random_search": random_search, "tpe": tpe}
+METHODS = {"gradient": gradient, "cma_es": cma_es, "random_search": random_search, "tpe": tpe, "adam": adam}
+DEFAULT_METHODS = ("gradient", "cma_es", "random_search", "tpe")
+GRADIENT_METHODS = ("gradient", "adam")  # priced with the measured r
 NEEDS = {"cma_es": "cma", "tpe": "optuna"}  # optional packages
 
 

@@ -33,7 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--problems", default=None,
                    help=f"comma-separated problems of {list(PR.PROBLEMS)} (default {DEFAULT_PROBLEM}; "
                         f"--full: {','.join(FULL_PROBLEMS)})")
-    p.add_argument("--methods", default=",".join(M.METHODS), help="comma-separated methods; default %(default)s")
+    p.add_argument("--methods", default=",".join(M.DEFAULT_METHODS),
+                   help=f"comma-separated methods of {list(M.METHODS)} ('adam' = the tuning CLI's Adam, lr 0.05); "
+                        "default %(default)s")
     p.add_argument("--full", action="store_true",
                    help="the full study: every problem above, budget 8000 (options given explicitly still win)")
     p.add_argument("--budget", type=at.finite_positive_float, default=None,
@@ -146,13 +148,13 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
     one_s = lambda x: (lambda out: (out[0], np.sum(np.asarray(out[1]["diverged"]) > 0)))(one(x))
     vg = lambda x: comp.value_and_grad(jnp.asarray(x), tr, n)
     budget = args.budget if budget is None else budget
-    ratio = ctx.timing["ratio"] if method == "gradient" else 1.0  # r only prices value-and-gradients
+    ratio = ctx.timing["ratio"] if method in M.GRADIENT_METHODS else 1.0  # r only prices value-and-gradients
     rec = M.Recorder(budget, args.batch, ratio, comp.x0, ctx.f0, many, one_s, vg,
                      progress=lambda msg: log(f"      {method}: {msg}"))
     info = {}
     t0 = time.perf_counter()
     kw = dict(sigma=args.sigma, info=info)
-    if method != "gradient":
+    if method not in M.GRADIENT_METHODS:
         kw["chunk"] = chunk
     M.METHODS[method](rec, comp.lo, comp.hi, seed, **kw)
     run_s = time.perf_counter() - t0
@@ -162,8 +164,8 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
         f"{rec.counts['evaluations']} evaluations, {rec.counts['gradients']} gradients, "
         f"{rec.counts['diverged']} with a diverged rollout, {rec.counts['nonfinite']} non-finite; {run_s:.0f} s")
     return dict(budget=budget, curve=curve, trail_counts=rec.trail_counts, spent=rec.cost, counts=rec.counts, info=info, run_s=run_s,
-                ratio=ctx.timing["ratio"] if method == "gradient" else None,
-                timing=ctx.timing if method == "gradient" else None,
+                ratio=ctx.timing["ratio"] if method in M.GRADIENT_METHODS else None,
+                timing=ctx.timing if method in M.GRADIENT_METHODS else None,
                 x_best=rec.best_x.tolist())
 
 
@@ -308,7 +310,7 @@ def main(argv=None) -> int:
                     seeds[seed] = _Seed(setup, comp, seed, args)
                     log(f"  seed {seed}: batches ready, training loss at the start {seeds[seed].f0:.4g}; "
                         f"{time.perf_counter() - t:.0f} s")
-                if m == "gradient":
+                if m in M.GRADIENT_METHODS:
                     t = time.perf_counter()
                     tm = seeds[seed].timing
                     log(f"  seed {seed}: one value-and-gradient = {tm['ratio']:.2f} forward evaluations of the "
