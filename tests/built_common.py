@@ -6,15 +6,15 @@ through the two functions here, each compiled once per robot and process:
 
 - :func:`states` — at a batch of poses (y, ẏ) with inputs (u, d): the full coordinates
   q and rates q̇ (what the peers need), ÿ, the actuator forces ``u_still`` of ÿ = 0
-  (d = 0; the holding forces where ẏ = 0), the actuated values l and the actuation
-  Jacobian J;
+  (d = 0; the holding forces where ẏ = 0), the actuated values l, the actuation
+  Jacobian J, the kinetic and potential energies T, V and the loop-closure residual
+  ``max |φ(q)|``;
   any batch up to ``BATCH`` is padded to ``BATCH`` (one compiled shape);
 - :func:`free_motion` — RK4 of the screw-route state (y, ẏ) under leg forces
   ``u = u_bias − k (l − l0)`` (constant forces plus linear springs on the actuated
   joints: conservative), in chunks of ``CHUNK`` steps, every state kept;
-- :func:`invariants` — along such a trajectory, batched: the mechanical energy
-  ``E = T + V − u_biasᵀ l + ½ k |l − l0|²``, T, and the loop-closure residual
-  ``max |φ(q(y))|``.
+- :func:`invariants` — along such a trajectory (by :func:`states`): the mechanical
+  energy ``E = T + V − u_biasᵀ l + ½ k |l − l0|²``, T, and the loop-closure residual.
 """
 from __future__ import annotations
 
@@ -62,20 +62,24 @@ def _states_fn(name: str):
         z = jnp.zeros_like(y)
         # u_still: the actuator forces of ÿ = 0 at (y, ẏ) without d (the holding forces where ẏ = 0);
         # at the same (y, ẏ) as ÿ, so XLA shares the control model between the two
+        T, V = R.energy(p, y, yd)
         return dict(q=q, qd=R.rate_map(p, q) @ yd, a=R.forward_dynamics(p, y, yd, u, d),
                     u_still=R.inverse_dynamics(p, y, yd, z), l=R.actuated_values(p, y),
-                    J=R.actuation_jacobian(p, y))
+                    J=R.actuation_jacobian(p, y), T=T, V=V,
+                    residual=jnp.max(jnp.abs(R.constraint_residual(p, q))))
 
     return jax.jit(jax.vmap(one, (None, 0, 0, 0, 0)), **FAST)
 
 
 def states(name: str, params, y, yd, u, d=None) -> dict:
-    """NumPy dict (see the module docstring) of a batch (k, n) of states, k ≤ BATCH."""
+    """NumPy dict (see the module docstring) of a batch (k, n) of states (any k: BATCH at a time)."""
     y, yd, u = (np.atleast_2d(np.asarray(v, float)) for v in (y, yd, u))
     d = np.zeros_like(y) if d is None else np.atleast_2d(np.asarray(d, float))
     k = len(y)
     if k > BATCH:
-        raise ValueError(f"at most {BATCH} states per call, got {k}")
+        parts = [states(name, params, y[i:i + BATCH], yd[i:i + BATCH], u[i:i + BATCH], d[i:i + BATCH])
+                 for i in range(0, k, BATCH)]
+        return {key: np.concatenate([q[key] for q in parts]) for key in parts[0]}
     pad = lambda v: np.concatenate([v, np.repeat(v[:1], BATCH - k, 0)])
     out = _states_fn(name)(params, *(jnp.asarray(pad(v)) for v in (y, yd, u, d)))
     return {key: np.asarray(v)[:k] for key, v in out.items()}
@@ -114,26 +118,16 @@ def free_motion(name: str, params, y0, yd0, u_bias, k: float, l0, h: float, step
     return np.asarray(s), np.concatenate(out)
 
 
-@functools.cache
-def _invariants_fn(name: str):
-    R, _ = robot(name)
-    n = R.n
-
-    def one(p, s, u_bias, k, l0):
-        T, V = R.energy(p, s[:n], s[n:])
-        l = R.actuated_values(p, s[:n])
-        res = jnp.max(jnp.abs(R.constraint_residual(p, R.full_coordinates(p, s[:n]))))
-        return T + V - u_bias @ l + 0.5 * k * jnp.sum((l - l0) ** 2), T, res
-
-    return jax.jit(jax.vmap(one, (None, 0, None, None, None)), **FAST)
-
-
 def invariants(name: str, params, traj, u_bias, k: float, l0):
     """Along a trajectory (m, 2n) of :func:`free_motion`: the mechanical energy
     ``T + V − u_biasᵀ l + ½ k |l − l0|²``, the kinetic energy T and the loop-closure residual
     ``max |φ(q(y))|`` (each (m,))."""
-    out = _invariants_fn(name)(params, jnp.asarray(traj), *(jnp.asarray(v, float) for v in (u_bias, k, l0)))
-    return tuple(np.asarray(v) for v in out)
+    n = robot(name)[0].n
+    traj = np.asarray(traj)
+    st = states(name, params, traj[:, :n], traj[:, n:], np.zeros((len(traj), n)))
+    l = st["l"]
+    E = st["T"] + st["V"] - l @ np.asarray(u_bias) + 0.5 * k * np.sum((l - np.asarray(l0)) ** 2, -1)
+    return E, st["T"], st["residual"]
 
 
 def rel(a, b) -> float:

@@ -20,7 +20,6 @@ import built_common as bc
 from jaxrobot import robots
 from jaxrobot.robots import delta
 from jaxrobot.robots import parallel as pr
-from jaxrobot.sim import rk4_step_rolled
 
 ROBOT = delta.ROBOT
 _rel = bc.rel
@@ -75,32 +74,49 @@ def test_matches_pinocchio_constrained_dynamics():
 UK = pr.build(delta.DESCRIPTION, route="uk")
 
 
+def _rk4_with_slope(f, x, h):
+    """The RK4 step of ``sim.rk4_step_rolled`` (stages in a scan) that also returns its first stage f(x)."""
+    nodes, weights = jnp.array([0.0, 0.5, 0.5, 1.0]), jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
+    def stage(carry, cw):
+        acc, k = carry
+        c, w = cw
+        k = f(x + (c * h) * k)
+        return (acc + w * k, k), k
+
+    (acc, _), ks = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)), (nodes, weights))
+    return x + h * acc, ks[0]
+
+
 @functools.partial(jax.jit, static_argnums=(1, 2), **bc.FAST)
 def _uk_run(s0, h, n, u0, q0):
     """U-K plant under the holding torques u0 plus arm springs; Baumgarte + projection after each step.
-    Also returns the U-K acceleration at the initial state."""
+    Also returns the U-K acceleration at the initial state (the first RK4 stage: no second copy of
+    the dynamics to compile)."""
     p = delta.default_params()
     plant = UK.plant()
     act = jnp.asarray(UK._act_idx())
-    torque = lambda s: u0 - 200.0 * (s[act] - q0)
-    f = lambda t, s: plant.dynamics(p, s, torque(s), jnp.zeros(3))
+    f = lambda s: plant.dynamics(p, s, u0 - 200.0 * (s[act] - q0), jnp.zeros(3))
 
     def step(s, _):
-        s = plant.project(p, rk4_step_rolled(f, s, 0.0, h))
-        return s, jnp.max(jnp.abs(UK.constraint_residual(p, s[:UK.n_q])))
+        s1, slope = _rk4_with_slope(f, s, h)
+        s1 = plant.project(p, s1)
+        return s1, (jnp.max(jnp.abs(UK.constraint_residual(p, s1[:UK.n_q]))), slope[-3:])
 
-    sN, res = jax.lax.scan(step, s0, None, length=n)
-    return sN, res, f(0.0, s0)[-3:]  # moving (Ṗ ≠ 0), holding torques
+    sN, (res, slopes) = jax.lax.scan(step, s0, None, length=n)
+    return sN, res, slopes[0]  # moving (Ṗ ≠ 0), holding torques
 
 
 def test_uk_route_agrees_and_keeps_the_loops_closed_over_10_s():
     p = delta.default_params()
     P0, Pd0 = np.array([0.05, -0.03, -0.95]), np.array([0.2, -0.1, 0.3])
-    s0 = jax.jit(UK.plant().init_state)(p, jnp.asarray(P0), jnp.asarray(Pd0))
     hold = bc.states("delta", p, [P0], [np.zeros(3)], [np.zeros(3)])
     u0, q0 = hold["u_still"][0], hold["l"][0]
-    a_screw = bc.states("delta", p, [P0], [Pd0], [u0])["a"][0]  # the screw route at the same state
-    sN, res, a_uk = _uk_run(s0, 5e-3, 2000, jnp.asarray(u0), jnp.asarray(q0))  # 10 s
+    st = bc.states("delta", p, [P0], [Pd0], [u0])  # the screw route at the same state
+    a_screw = st["a"][0]
+    s0 = jnp.concatenate([jnp.asarray(st["q"][0]), jnp.asarray(st["qd"][0])])  # the U-K state (q, q̇)
+    assert np.max(np.abs(np.asarray(UK.constraint_residual(p, s0[:UK.n_q])))) < 1e-14  # U-K's own cut equations
+    sN, res, a_uk = _uk_run(s0, 1e-2, 1000, jnp.asarray(u0), jnp.asarray(q0))  # 10 s, RK4 10 ms
     assert _rel(a_uk, a_screw) < 1e-11  # branch chains + U-K = screw route
     assert float(np.max(np.asarray(res))) <= 1e-10
     assert np.all(np.isfinite(np.asarray(sN)))
@@ -134,7 +150,7 @@ def test_scenario_d_runs():
 
     spec = robots.get("delta")
     scen = spec.scenario(horizon=0.1)
-    tr = jax.jit(lambda g: sc.run(scen, registry.make("ctc"), g))(spec.default_gains("ctc"))
+    tr = jax.jit(lambda g: sc.run(scen, registry.make("ctc"), g), **bc.FAST)(spec.default_gains("ctc"))
     assert not bool(tr.diverged)
     assert np.abs(np.asarray(tr.error)).max() < 1e-3
     assert np.abs(np.asarray(tr.u)).max() <= 100.0 + 1e-9

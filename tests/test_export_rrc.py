@@ -11,7 +11,6 @@ above the Stewart's) and the motion to within 1e-4 of the displacement (measured
 far below: over 20 ms the soft part barely integrates).
 """
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

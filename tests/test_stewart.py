@@ -123,7 +123,7 @@ def test_scenario_s_and_default_gains_run():
     spec = robots.get("stewart")
     assert set(("hclsmc_observer", "ctc", "pd_ff", "stsmc")) <= set(spec.controllers())
     scen = spec.scenario(horizon=0.3)
-    tr = jax.jit(lambda g: sc.run(scen, registry.make("ctc"), g))(spec.default_gains("ctc"))
+    tr = jax.jit(lambda g: sc.run(scen, registry.make("ctc"), g), **bc.FAST)(spec.default_gains("ctc"))
     e = np.abs(np.asarray(tr.error))
     assert not bool(tr.diverged)
     assert e[-1].max() < 0.3 * e[0].max()  # the initial error is being removed
