@@ -37,7 +37,12 @@ its input is zeroed, and the trajectory carries ``diverged`` and
 
 Reverse mode over long horizons: ``remat="step"`` checkpoints every scan step
 (stores one carry per step, recomputes the RK4 internals); ``remat="segment"``
-nests two scans and checkpoints the outer body, so memory grows like √N.
+nests two scans and checkpoints the outer body, so memory grows like √N. The
+rolled RK4 (:func:`rk4_step_rolled`) always checkpoints its stage, so its scan
+stores the four stage inputs, not every intermediate of the plant. Each part of
+a step (measure, controller, drive, plant, divergence, record, health) is a
+``jax.named_scope``: a profile or an HLO dump attributes kernels, primal and
+transposed, to it.
 
 Entry points: :func:`simulate` is pure and traceable (wrap it in ``jit``,
 ``vmap``, ``grad``); :func:`check_simulation` validates concrete inputs
@@ -180,7 +185,12 @@ def rk4_step_rolled(f: Callable[[Array, Array], Array], x: Array, t: Array, h: f
         k = f(t + c * h, x + (c * h) * k)
         return (acc + w * k, k), None
 
-    (acc, _), _ = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)), (nodes, weights))
+    # Reverse mode: a scan stacks every residual of its body along the stage axis (one
+    # dynamic-update-slice kernel per residual per stage: hundreds for the 3UPS/PU, which
+    # dominate a small-batch gradient, docs/results/performance.md). Checkpointing the stage
+    # keeps only its inputs; the transpose recomputes the stage (one plant evaluation) where
+    # it is consumed. The primal and forward mode are unaffected.
+    (acc, _), _ = jax.lax.scan(jax.checkpoint(stage), (jnp.zeros_like(x), jnp.zeros_like(x)), (nodes, weights))
     return x + h * acc
 
 
@@ -265,35 +275,43 @@ def simulate(
         return a, (a_prev if act.delay else a), a != u_dem
 
     def step(carry, xs):
+        # named scopes label the HLO (and a profile) by part of the step, primal and derivative
         state, cstate, ok, t_div, u_last, a_last, sat_last = carry
         k, eta = xs
         t = t_start + k * dt
-        obs = measure(state, t, eta, u_last, sat_last)
-        u_dem, cstate_new, info = controller.step(gains, cstate, obs, model_fn, dt)
-        u_dem = jnp.where(ok, u_dem, jnp.zeros_like(u_dem))
-        a, u, sat = drive(u_dem, a_last)
+        with jax.named_scope("measure"):
+            obs = measure(state, t, eta, u_last, sat_last)
+        with jax.named_scope("controller"):
+            u_dem, cstate_new, info = controller.step(gains, cstate, obs, model_fn, dt)
+        with jax.named_scope("drive"):
+            u_dem = jnp.where(ok, u_dem, jnp.zeros_like(u_dem))
+            a, u, sat = drive(u_dem, a_last)
 
         def f(tau, x):
             return plant.dynamics(plant_params, x, u, disturbance(tau))
 
         x = state
         integrate = rk4_step if config.unroll_rk4 else rk4_step_rolled
-        for i in range(sub):
-            x = integrate(f, x, t + i * h, h)
-        x = plant.project(plant_params, x)
-        good = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.abs(x) < config.bound) & jnp.all(jnp.isfinite(u_dem))
-        ok_new = ok & good
-        t_div = jnp.where(ok & ~good, t + dt, t_div)
-        x_safe = jnp.where(ok_new, x, state)
-        cstate_safe = jax.tree_util.tree_map(lambda a, b: jnp.where(ok_new, a, b), cstate_new, cstate)
-        y, yd = plant.output(plant_params, state)
-        d_t = disturbance(t)
-        record = dict(
-            t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u, d=d_t, info=info,
-            extras=plant.extras(plant_params, state, u, d_t), u_demand=u_dem, saturated=jnp.any(sat),
-        )
-        # issue #16: plant health flags (no gradient: comparisons of the true state)
-        record["health"] = results_lib.health_vector(plant.health(plant_params, jax.lax.stop_gradient(state)))
+        with jax.named_scope("plant"):
+            for i in range(sub):
+                x = integrate(f, x, t + i * h, h)
+            x = plant.project(plant_params, x)
+        with jax.named_scope("divergence"):
+            good = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.abs(x) < config.bound) & jnp.all(jnp.isfinite(u_dem))
+            ok_new = ok & good
+            t_div = jnp.where(ok & ~good, t + dt, t_div)
+            x_safe = jnp.where(ok_new, x, state)
+            cstate_safe = jax.tree_util.tree_map(lambda a, b: jnp.where(ok_new, a, b), cstate_new, cstate)
+        with jax.named_scope("record"):
+            y, yd = plant.output(plant_params, state)
+            d_t = disturbance(t)
+            record = dict(
+                t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u, d=d_t, info=info,
+                extras=plant.extras(plant_params, state, u, d_t), u_demand=u_dem, saturated=jnp.any(sat),
+            )
+        with jax.named_scope("health"):
+            # issue #16: plant health flags (no gradient: comparisons of the true state)
+            record["health"] = results_lib.health_vector(plant.health(plant_params, jax.lax.stop_gradient(state)))
         return (x_safe, cstate_safe, ok_new, t_div, u, a, sat), record
 
     carry0 = (state0, cstate0, jnp.asarray(True), jnp.asarray(jnp.inf, dtype), u_zero, u_zero, sat_none)

@@ -53,6 +53,27 @@ def test_rolled_and_unrolled_rk4_agree():
     np.testing.assert_allclose(rk4_step_rolled(f, x, 0.7, 0.05), rk4_step(f, x, 0.7, 0.05), rtol=1e-15, atol=1e-16)
 
 
+def test_rolled_rk4_derivatives_match_central_differences():
+    # the rolled step checkpoints its stage (reverse mode recomputes it): jvp and vjp must still be the
+    # derivative of the step, checked against central differences (float64, h = 1e-6, O(h²) ≈ 1e-12)
+    w = jnp.array([4.0, 0.5])  # stiffness, damping: also differentiated (closed over by f)
+
+    def step(z):
+        x, p = z[:2], z[2:]
+        f = lambda t, y: jnp.array([y[1], -p[0] * jnp.sin(y[0]) - p[1] * y[1] + jnp.cos(3.0 * t)])
+        return rk4_step_rolled(f, x, 0.7, 0.05)
+
+    z = jnp.concatenate([jnp.array([0.3, -0.2]), w])
+    fd = central_difference(step, z, eps=1e-6)  # (2, 4)
+    jac_fwd = jax.jacfwd(step)(z)
+    jac_rev = jax.jacrev(step)(z)
+    assert_close(jac_fwd, fd, rtol=1e-8, atol=1e-10)
+    assert_close(jac_rev, fd, rtol=1e-8, atol=1e-10)
+    unrolled = jax.jacrev(lambda z: rk4_step(lambda t, y: jnp.array(
+        [y[1], -z[2] * jnp.sin(y[0]) - z[3] * y[1] + jnp.cos(3.0 * t)]), z[:2], 0.7, 0.05))(z)
+    assert_close(jac_rev, unrolled, rtol=1e-13, atol=1e-15)
+
+
 def test_pd_matches_exact_zero_order_hold_solution():
     # Plant ÿ = u, u_k = −kp y_k − kd ẏ_k held over each period: exact
     # x_{k+1} = (Φ − Γ K) x_k with Φ = e^{A dt}, Γ = ∫₀^dt e^{As} ds B.
