@@ -23,6 +23,7 @@ silently.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -104,6 +105,19 @@ def value_and_grad(fun: Callable, mode: str = "reverse") -> Callable:
         return (value, aux), unravel(dflat)
 
     return forward
+
+
+# XLA:CPU compiles the update (loss, gradient, optimiser) with these options. Its default
+# fusion emitters turn the transposed closed loop into larger kernels that recompute shared
+# subexpressions; without them the reverse pass of the small-batch tuning loss runs about
+# twice as fast and compiles faster, while a forward rollout is unaffected to within noise
+# (docs/results/performance.md). Only the CPU backend reads them.
+GRADIENT_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def compiler_options() -> Optional[dict]:
+    """``compiler_options`` for ``jax.jit`` of a gradient: :data:`GRADIENT_COMPILER_OPTIONS` on CPU, else None."""
+    return dict(GRADIENT_COMPILER_OPTIONS) if jax.default_backend() == "cpu" else None
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
@@ -285,7 +299,7 @@ def train(
 
     loss = make_loss(problem, weights, cfg)
 
-    @jax.jit
+    @functools.partial(jax.jit, compiler_options=compiler_options())
     def update(theta, opt_state, batch):
         (value, _), grads = value_and_grad(loss, cfg.grad_mode)(theta, batch, norms)
         updates, opt_state = opt.update(grads, opt_state, theta)

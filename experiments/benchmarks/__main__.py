@@ -20,7 +20,9 @@ gradient
     ``jax.value_and_grad`` of the tuning loss (``tuning.trainer.make_loss``:
     scenario U, ``hclsmc_observer``, every design variable tunable, mean risk) over its
     forward evaluation, horizons 1k / 4k / 16k control steps, ``SimConfig.remat``
-    None / "step" / "segment". Peak memory two ways: XLA's compiled memory
+    None / "step" / "segment", at batch 8 (the tuning CLI's); plus batch 32 and
+    128 at 1k steps with remat "segment" (``--grad-batches``): the ratio against
+    the batch. Peak memory two ways: XLA's compiled memory
     analysis (``temp_size_in_bytes``: the buffers live during the call, besides
     arguments and outputs) and the subprocess's peak RSS during the call
     (``VmHWM`` after resetting it through ``/proc/self/clear_refs``), minus the
@@ -142,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grad-horizons", type=at.checked(at.int_list()), default="1000,4000,16000", help="control steps")
     p.add_argument("--grad-remat", type=at.checked(at.name_list(("none", "step", "segment"), allow_empty=False)), default="none,step,segment")
     p.add_argument("--grad-batch", type=at.positive_int, default=8, help="rollouts in the loss (the tuning CLI's default)")
+    p.add_argument("--grad-batches", type=at.checked(at.int_list()), default="32,128",
+                   help="further batch sizes, each at the first horizon with remat=segment (the CLI's default): "
+                        "the gradient/forward ratio against the batch (a batch equal to --grad-batch adds nothing)")
     p.add_argument("--grad-dtype", default="float32", choices=["float32", "float64"])
     p.add_argument("--grad-xla-flags", default="--xla_cpu_use_fusion_emitters=false",
                    help="XLA_FLAGS of the gradient workers (with XLA's defaults the backward pass of the "
@@ -164,7 +169,7 @@ def plan(args) -> list:
     """Worker specs in run order."""
     if args.quick:
         args.batches, args.steps, args.repeats = "1,64", "100,20", 2
-        args.grad_horizons, args.grad_remat = "100", "none,step"
+        args.grad_horizons, args.grad_remat, args.grad_batches = "100", "none,step", "32"
         args.mujoco_batches, args.mujoco_steps, args.pinocchio_states, args.scipy_horizon = "1,64", "100,20", 100, 0.05
     sections = [s for s in args.sections.split(",") if s]
     for s in sections:
@@ -194,6 +199,11 @@ def plan(args) -> list:
         specs.append(dict(task="stewart", dtype="float64", batch=16 if args.quick else 256,
                           n_steps=50 if args.quick else 500, **common))
     if "gradient" in sections:
+        for B in _ints(args.grad_batches):
+            if B != args.grad_batch:
+                specs.append(dict(task="gradient", dtype=args.grad_dtype, n_steps=_ints(args.grad_horizons)[0],
+                                  remat="segment", batch=B, xla_flags=args.grad_xla_flags,
+                                  repeats=min(args.repeats, 3), budget_s=args.budget))
         for N in _ints(args.grad_horizons):
             for remat in args.grad_remat.split(","):
                 specs.append(dict(task="gradient", dtype=args.grad_dtype, n_steps=N,

@@ -64,6 +64,11 @@ def targets(m: dict) -> list:
         if "vs_mujoco" in u1024:
             out.append(dict(target="… and ≥ 25× MuJoCo on the same cores", measured=u1024["vs_mujoco"],
                             met=u1024["vs_mujoco"] >= 25, factor=u1024["vs_mujoco"] / 25))
+    r1024 = _find(m["throughput"], robot="rrc", batch=1024, dtype="float32")
+    if r1024:
+        out.append(dict(target="scenario R (3-RRC) closed loop ≥ 5e5 robot-steps/s at batch 1024 (float32)",
+                        measured=r1024["steps_per_s"], met=r1024["steps_per_s"] >= 5e5,
+                        factor=r1024["steps_per_s"] / 5e5))
     comp = [r["trace_s"] + r["compile_s"] for r in m["throughput"]]
     if comp:
         out.append(dict(target="compile of a closed-loop rollout ≤ 10 s (max over rows)", measured=max(comp),
@@ -73,6 +78,10 @@ def targets(m: dict) -> list:
         best = min(ratios)
         out.append(dict(target="gradient of the tuning loss ≤ 3× the forward (best config)", measured=best,
                         met=best <= 3, factor=best / 3))
+        b8 = [g["ratio"] for g in m["gradient"] if g.get("batch") == 8]
+        if b8:
+            out.append(dict(target="… at the tuning CLI's batch 8 (best config)", measured=min(b8),
+                            met=min(b8) <= 3, factor=min(b8) / 3))
         out.append(dict(target="gradient ≤ 4× the forward in every config (worst)", measured=max(ratios),
                         met=max(ratios) <= 4, factor=max(ratios) / 4))
     for remat in ("step", "segment"):
@@ -155,19 +164,19 @@ def render_table(m: dict) -> str:
     if m["gradient"]:
         L += ["## Gradient cost of the tuning loss", "",
               "value_and_grad of `tuning.trainer.make_loss` (scenario U, hclsmc_observer, every design variable) over the "
-              "forward loss, batch " + str(m["gradient"][0]["batch"]) + f", {meta['args']['grad_dtype']}, "
+              "forward loss (batch per row), " + f"{meta['args']['grad_dtype']}, "
               f"XLA_FLAGS='{m['gradient'][0].get('xla_flags', '')}'. "
               "Memory: XLA compiled memory analysis (temp buffers) and the peak RSS increase of the "
               "worker process during one call. (With XLA's default CPU fusion emitters the backward pass "
               "compiles several times slower; `--grad-xla-flags ''` measures that.)", "",
-              "| horizon [steps] | remat | forward [s] | grad [s] | grad/forward | XLA temp fwd / grad [MiB] | "
+              "| batch | horizon [steps] | remat | forward [s] | grad [s] | grad/forward | XLA temp fwd / grad [MiB] | "
               "peak RSS Δ fwd / grad [MiB] | compile fwd / grad [s] |",
-              "|---:|---|---:|---:|---:|---:|---:|---:|"]
+              "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
         for g in m["gradient"]:
             f, gr = g["forward"], g["grad"]
             tm = lambda d: d["memory"].get("temp_size_in_bytes", np.nan) / 2**20
             rs = lambda d: d["rss"].get("delta_kib", np.nan) / 1024
-            L.append(f"| {g['n_steps']} | {g['remat'] or 'none'} | {_fmt(f['wall_s'])} | {_fmt(gr['wall_s'])} | "
+            L.append(f"| {g['batch']} | {g['n_steps']} | {g['remat'] or 'none'} | {_fmt(f['wall_s'])} | {_fmt(gr['wall_s'])} | "
                      f"{_fmt(g['ratio'])} | {_fmt(tm(f))} / {_fmt(tm(gr))} | {_fmt(rs(f))} / {_fmt(rs(gr))} | "
                      f"{_fmt(f['trace_s'] + f['compile_s'])} / {_fmt(gr['trace_s'] + gr['compile_s'])} |")
         L.append("")
