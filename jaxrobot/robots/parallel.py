@@ -77,7 +77,10 @@ Choices: potential energy zero at base z = 0; rotational inertias about axes
 that carry no energy (a rod's axial spin) may be 0 (kept out of every solve:
 the mass matrices are SPD as long as every coordinate moves some mass); the
 closed-form IK branches are the ones of the home configuration (fixed at build
-time); the numeric FK is Newton from home with an implicit-function gradient.
+time); the numeric FK is Newton from home with an implicit-function gradient;
+every solve is :mod:`jaxrobot.linalg`'s unrolled LDLᵀ/LU (no LAPACK call in a
+closed loop), the U-K route's leg solves block by block (leg i's cut rows depend on
+its own joints only, so ``∂φ/∂q_legs`` is block diagonal).
 """
 from __future__ import annotations
 
@@ -995,9 +998,7 @@ class Robot:
             if r > desc.workspace_radius:
                 raise ValueError(f"{desc.name}: |({names[0]}, {names[1]})| = {r:.4g} is outside the workspace "
                                  f"radius {desc.workspace_radius}")
-        yj = jnp.asarray(y)
-        q = np.asarray(self._jit("full_coordinates")(params, yj))
-        phi = np.asarray(self._jit("constraint_residual")(params, jnp.asarray(q)))
+        q, phi, J = (np.asarray(v) for v in self._jit("_pose_values")(params, jnp.asarray(y)))
         if not np.all(np.isfinite(phi)) or np.max(np.abs(phi)) > 1e-8:
             raise ValueError(f"{desc.name}: a leg cannot reach the platform at y = {y} "
                              f"(loop-closure error {np.max(np.abs(phi)):.3g} m)")
@@ -1009,12 +1010,16 @@ class Robot:
                 by = lo - v if v < lo else v - hi
                 raise ValueError(f"{desc.name}: actuator {a + 1} ({j.name}) value {v:.4g} is outside its stroke "
                                  f"[{lo}, {hi}] by {by:.3g}")
-        J = np.asarray(self._jit("actuation_jacobian")(params, yj))
         sv = np.linalg.svd(J, compute_uv=False)
         if not np.all(np.isfinite(sv)) or sv[-1] <= desc.singular_tol * sv[0]:
             ratio = sv[-1] / sv[0] if sv[0] > 0 else 0.0
             raise ValueError(f"{desc.name}: actuation Jacobian ∂l/∂y is (near-)singular at y = {y}: "
                              f"σ_min/σ_max = {ratio:.3g} <= {desc.singular_tol:g}")
+
+    def _pose_values(self, params: Params, y: Array):
+        """(q, φ(q), ∂l/∂y) of a pose: what :meth:`check_pose` looks at (one compile)."""
+        q = self.full_coordinates(params, y)
+        return q, self.constraint_residual(params, q), self.actuation_jacobian(params, y)
 
     def _jit(self, name):
         cache = self.__dict__.setdefault("_jits", {})
