@@ -116,7 +116,7 @@ def test_uk_route_agrees_and_keeps_the_loops_closed_over_10_s():
     a_screw = st["a"][0]
     s0 = jnp.concatenate([jnp.asarray(st["q"][0]), jnp.asarray(st["qd"][0])])  # the U-K state (q, q̇)
     assert st["residual"][0] < 1e-14  # the cut equations hold at the start
-    sN, res, a_uk = _uk_run(s0, 1e-2, 1000, jnp.asarray(u0), jnp.asarray(q0))  # 10 s, RK4 10 ms
+    sN, res, a_uk = _uk_run(s0, 2e-2, 500, jnp.asarray(u0), jnp.asarray(q0))  # 10 s, RK4 20 ms
     assert _rel(a_uk, a_screw) < 1e-11  # branch chains + U-K = screw route
     assert float(np.max(np.asarray(res))) <= 1e-10
     assert np.all(np.isfinite(np.asarray(sN)))
