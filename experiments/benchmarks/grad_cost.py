@@ -1,0 +1,129 @@
+"""``python -m experiments.benchmarks.grad_cost``: what one tuning iteration costs, in forward rollouts.
+
+In ONE process, timings interleaved (so that a shared machine's load hits every
+figure alike): a forward rollout of the training batch (``tuning.problem.rollout_batch``,
+its ``u`` returned, as ``python -m tuning`` measures it) and ``value_and_grad`` of the
+tuning loss (``tuning.trainer.make_loss`` with the CLI's default design variables, loss
+weights, sign smoothing 1e-3 and the robot's drive limits), for each ``--remat`` and for
+XLA:CPU's default compile options and ``tuning.trainer.GRADIENT_COMPILER_OPTIONS``
+(per-executable ``compiler_options``: no XLA_FLAGS needed).
+
+    python -m experiments.benchmarks.grad_cost                       # scenario U, batch 8, 1 s
+    python -m experiments.benchmarks.grad_cost --robot rrc --controller nn_tsmc --horizon 0.5
+    python -m experiments.benchmarks.grad_cost --batch 32 --remat segment
+
+Prints a table (wall-clock minimum and median, process CPU-time minimum, ratios
+gradient / forward under the same options) and writes ``results/grad_cost/metrics.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from experiments.common import write_json
+from tuning import argtypes as at
+
+OPTIONS = ("default", "trainer")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m experiments.benchmarks.grad_cost", description=__doc__.split("\n")[0])
+    p.add_argument("--robot", default="ups_pu")
+    p.add_argument("--controller", default="hclsmc_observer")
+    p.add_argument("--horizon", type=at.finite_positive_float, default=1.0, help="simulated seconds; default %(default)s")
+    p.add_argument("--batch", type=at.positive_int, default=8, help="rollouts (the CLI's default 8)")
+    p.add_argument("--remat", type=at.checked(at.name_list(("none", "step", "segment"), allow_empty=False)),
+                   default="segment", help="comma list of SimConfig.remat values; default %(default)s")
+    p.add_argument("--options", type=at.checked(at.name_list(OPTIONS, allow_empty=False)), default="default,trainer",
+                   help="compile options: XLA's default and/or tuning.trainer.GRADIENT_COMPILER_OPTIONS")
+    p.add_argument("--repeats", type=at.positive_int, default=7, help="interleaved timed rounds; default %(default)s")
+    p.add_argument("--float32", action="store_true")
+    p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "grad_cost"))
+    return p
+
+
+def main(argv=None) -> dict:
+    args = build_parser().parse_args(argv)
+    import jax
+
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    from jaxrobot import robots
+    from jaxrobot.scenarios import SamplerConfig
+    from tuning import cli, objective, trainer, transforms
+    from tuning import problem as P
+
+    spec = robots.get(args.robot)
+    n = spec.n
+    sampler = SamplerConfig(initial_error=float(spec.initial_error),
+                            noise_std=((float(spec.noise_std[0]),) * n, (float(spec.noise_std[1]),) * n))
+    weights = cli.parse_weights(cli.DEFAULT_WEIGHTS.get(args.robot, cli.DEFAULT_WEIGHTS["ups_pu"]))
+    norms = {k: 1.0 for k in objective.TERMS}
+    opts = {"default": None, "trainer": dict(trainer.GRADIENT_COMPILER_OPTIONS)}
+    chosen = [o for o in args.options.split(",") if o]
+    load_before = os.getloadavg()
+    calls = {}  # (what, remat, options) -> (compiled, args)
+    compile_s = {}
+    for remat in [r for r in args.remat.split(",") if r]:
+        pr = P.named_problem(args.robot, args.controller, sign_eps=1e-3,
+                             scenario_kwargs=dict(remat=None if remat == "none" else remat, horizon=args.horizon))
+        batch = P.make_batch(pr, jax.random.PRNGKey(0), args.batch, sampler)
+        theta = transforms.init_params(pr.base_gains, list(pr.tunable), pr.constraints)
+        loss = trainer.make_loss(pr, weights, trainer.TrainConfig())
+        fwd = lambda g, b, pr=pr: P.rollout_batch(pr, g, b).u
+        vg = lambda th, b, loss=loss: trainer.value_and_grad(loss, "reverse")(th, b, norms)
+        for o in chosen:
+            todo = [("grad", vg, (theta, batch))]
+            if ("forward", o) not in compile_s:  # the forward does not depend on remat
+                todo.insert(0, ("forward", fwd, (pr.base_gains, batch)))
+            for what, fn, a in todo:
+                key = (what, remat if what == "grad" else "-", o)
+                t0 = time.perf_counter()
+                calls[key] = (jax.jit(fn).lower(*a).compile(compiler_options=opts[o]), a)
+                compile_s[key] = time.perf_counter() - t0
+                compile_s.setdefault((what, o), compile_s[key])
+                print(f"compiled {key}: {compile_s[key]:.1f} s", flush=True)
+    for c, a in calls.values():
+        jax.block_until_ready(c(*a))
+    wall = {k: [] for k in calls}
+    cpu = {k: [] for k in calls}
+    for i in range(args.repeats):
+        for k, (c, a) in calls.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            jax.block_until_ready(c(*a))
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+        print(f"round {i + 1}/{args.repeats}", flush=True)
+    rows = []
+    for (what, remat, o), w in wall.items():
+        rows.append(dict(what=what, remat=remat, options=o, wall_min_s=min(w), wall_median_s=float(np.median(w)),
+                         cpu_min_s=min(cpu[(what, remat, o)]), compile_s=compile_s[(what, remat, o)]))
+    fwd_of = {r["options"]: r for r in rows if r["what"] == "forward"}
+    for r in rows:
+        f = fwd_of[r["options"]]
+        r["ratio_wall_min"] = r["wall_min_s"] / f["wall_min_s"]
+        r["ratio_wall_median"] = r["wall_median_s"] / f["wall_median_s"]
+        r["ratio_cpu_min"] = r["cpu_min_s"] / f["cpu_min_s"]
+    metrics = dict(robot=args.robot, controller=args.controller, horizon_s=args.horizon, batch=args.batch,
+                   dtype="float32" if args.float32 else "float64", options=opts, rows=rows,
+                   load_before=load_before, load_after=os.getloadavg())
+    lines = [f"{args.robot}/{args.controller}, batch {args.batch}, {args.horizon:g} s, {metrics['dtype']}; "
+             f"load {load_before[0]:.1f} -> {metrics['load_after'][0]:.1f}", "",
+             "| what | remat | options | wall min [s] | wall median [s] | CPU min [s] | ÷ forward (wall min / median / CPU) "
+             "| compile [s] |", "|---|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['what']} | {r['remat']} | {r['options']} | {r['wall_min_s']:.3g} | {r['wall_median_s']:.3g} | "
+                     f"{r['cpu_min_s']:.3g} | {r['ratio_wall_min']:.3g} / {r['ratio_wall_median']:.3g} / "
+                     f"{r['ratio_cpu_min']:.3g} | {r['compile_s']:.3g} |")
+    print("\n".join(lines))
+    os.makedirs(args.out, exist_ok=True)
+    write_json(os.path.join(args.out, "metrics.json"), metrics)
+    print(f"wrote {os.path.join(args.out, 'metrics.json')}")
+    return metrics
+
+
+if __name__ == "__main__":
+    main()
