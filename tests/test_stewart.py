@@ -45,13 +45,16 @@ def test_sanity_figures():
         A = 0.40 * np.array([np.cos(np.radians(pa)), np.sin(np.radians(pa)), 0])
         b = 0.25 * np.array([np.cos(np.radians(pb)), np.sin(np.radians(pb)), 0])
         assert abs(np.linalg.norm(xn[:3] + Rm @ b - A) - l[i]) < 1e-14
-    st = bc.states("stewart", p, [HOME], [np.zeros(6)], [np.zeros(6)])
+    # home at rest, and home ± h e_j for ∂V/∂y by central differences of the potential energy
+    h = 1e-5
+    ys = np.asarray(HOME) + np.concatenate([np.zeros((1, 6)), h * np.eye(6), -h * np.eye(6)])
+    st = bc.states("stewart", p, ys, np.zeros((13, 6)), np.zeros((13, 6)))
     J, u = st["J"][0], st["u_still"][0]
-    G = jax.jit(jax.grad(lambda v: ROBOT.energy(p, v, 0 * v)[1]), **bc.FAST)(HOME)
+    G = (st["V"][1:7] - st["V"][7:]) / (2 * h)
     assert abs(np.linalg.cond(J) - 7.66) < 0.005
     assert np.all(np.abs(u - 14.56) < 0.005)
     # statics by virtual work: Jᵀ u balances the weights (G = ∂V/∂y, V = g Σ m z_c)
-    assert np.max(np.abs(J.T @ u - np.asarray(G))) < 1e-10
+    assert np.max(np.abs(J.T @ u - G)) < 1e-8 * np.max(np.abs(G))
 
 
 def _random_states(n, seed=0):
