@@ -9,7 +9,7 @@ through the two functions here, each compiled once per robot and process:
   (d = 0; the holding forces where ẏ = 0), the actuated values l, the actuation
   Jacobian J, the kinetic and potential energies T, V and the loop-closure residual
   ``max |φ(q)|``;
-  any batch up to ``BATCH`` is padded to ``BATCH`` (one compiled shape);
+  a batch is padded to ``BATCH`` (one compiled shape), a longer one taken ``BATCH`` at a time;
 - :func:`free_motion` — RK4 of the screw-route state (y, ẏ) under leg forces
   ``u = u_bias − k (l − l0)`` (constant forces plus linear springs on the actuated
   joints: conservative), in chunks of ``CHUNK`` steps, every state kept;
