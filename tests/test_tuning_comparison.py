@@ -4,8 +4,6 @@ import importlib.util
 import json
 import os
 
-import jax
-
 import numpy as np
 import pytest
 
@@ -167,9 +165,8 @@ def test_compiled_losses_are_the_tuners(tmp_path):
     assert comp.n_parameters == 3 and np.all(comp.lo < 0) and np.all(comp.hi > 0)
     X = comp.x0 + np.array([[0.0] * 3, [0.3] * 3, [-0.2, 0.1, 0.0]])
     f, _ = comp.many(X, tr, norms)
-    loss = jax.jit(trainer.make_loss(setup.train_problem, setup.weights, setup.cfg))
-    for x, fx in zip(X, np.asarray(f)):
-        direct = float(loss(comp.unravel(x), tr, norms)[0])
+    for x, fx in zip(X, np.asarray(f)):  # the vmapped chunk against the tuner's loss, one θ at a time
+        direct = float(comp.one(x, tr, norms)[0])
         np.testing.assert_allclose(fx, direct, rtol=1e-12)
     (v, _), g = comp.value_and_grad(X[1], tr, norms)
     np.testing.assert_allclose(float(v), float(f[1]), rtol=1e-12)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import math
 import os
 import sys
@@ -394,7 +393,7 @@ def main(argv=None) -> int:
         print(show_variables(setup.train_problem))
         return 0
     spec, weights, cfg, tunable = setup.spec, setup.weights, setup.cfg, setup.tunable
-    train_problem, eval_problem, ood_problem = setup.train_problem, setup.eval_problem, setup.ood_problem
+    train_problem, eval_problem = setup.train_problem, setup.eval_problem
     sampler, ood_sampler, sign_eps = setup.sampler, setup.ood_sampler, setup.sign_eps
     n = spec.n
 

@@ -53,3 +53,5 @@ hash: a rerun with the same options skips them; ``--fresh`` recomputes).
 """
 
 from experiments.tuning_comparison.run import build_parser, main  # noqa: E402  (the package's entry point)
+
+__all__ = ["build_parser", "main"]
