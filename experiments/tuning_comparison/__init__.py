@@ -1,7 +1,7 @@
 """Gradient tuning vs CMA-ES, random search and Optuna's TPE at equal rollout budgets.
 
     python -m experiments.tuning_comparison                 # default: 3UPS/PU, budget 2000, 5 seeds
-    python -m experiments.tuning_comparison --full --docs   # + 3-RRC (135 parameters), budget 8000, docs/results/
+    python -m experiments.tuning_comparison --full --docs   # + 3-RRC (135 and 10 parameters), budget 8000
 
 The rules are the tuning CLI's (:func:`tuning.cli.build_setup`, the one definition both
 use): drives in the loop (the spec's actuator limits), the design variables with their

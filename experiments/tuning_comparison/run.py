@@ -9,6 +9,7 @@ import importlib.util
 import json
 import math
 import os
+import sys
 import time
 
 import numpy as np
@@ -19,7 +20,7 @@ from experiments.tuning_comparison import problems as PR
 from tuning import argtypes as at
 
 DEFAULT_PROBLEM = "ups_pu_hclsmc_observer"
-FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc")  # rrc_nn_tsmc_rates: --problems (another ~20 min)
+FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc", "rrc_nn_tsmc_rates")
 READ_OFFS = (400, 2000, 8000)
 VERSION = 1  # bump when a method's rules change: older result files are then recomputed
 
@@ -354,7 +355,8 @@ def main(argv=None) -> int:
     from experiments.tuning_comparison import figures, tables
 
     pngs = figures.plot_all(metrics, args.out)
-    command = "python -m experiments.tuning_comparison" + (" --full" if args.full else "") + " --docs"
+    given = list(sys.argv[1:] if argv is None else argv)
+    command = " ".join(["python -m experiments.tuning_comparison"] + [a for a in given if a != "--docs"] + ["--docs"])
     text = tables.write(metrics, args.out, os.path.join("docs", "results", "tuning_comparison.md") if args.docs else None,
                         command)
     log(text)
