@@ -18,7 +18,9 @@ controlled coordinate is off by at most ``K_j |r|_∞`` with ``K_j`` the absolut
 asserted bounds are ``2 K_j max_t |r|`` on positions, ``2 K_j max_t |ṙ|`` on velocities
 (factor 2: M and J change along the motion; first-order argument) and ``2 K_j |a_r|`` on
 the accelerations of a single state, plus on the motion twice the builder's own RK4 error
-(its 1 ms vs 0.5 ms difference). The residuals themselves are asserted small against the
+(its 1 ms vs 0.5 ms difference). At a single state M, J and the applied forces are
+MuJoCo's own, so the relation is exact there: ``q̈_MuJoCo − q̈ = M⁻¹Jᵀ(JM⁻¹Jᵀ)⁻¹ a_r``, and
+the accelerations corrected by it must agree to the Pinocchio comparison's 1e-8 relative. The residuals themselves are asserted small against the
 motion's range, so the bounds are a real check of MuJoCo's faithfulness.
 """
 import numpy as np
@@ -74,7 +76,7 @@ class _Mj:
         return float(np.max(np.abs(self.d.efc_pos[eq]))), float(np.max(np.abs(self.d.efc_vel[eq])))
 
     def gap_acceleration(self):
-        """max |a_r|: the relative linear acceleration of each connect's two sites."""
+        """a_r (3 n_legs,): the relative linear acceleration of each connect's two sites (the rows' order)."""
         mujoco.mj_rnePostConstraint(self.m, self.d)
         out = []
         for a, b in self.sites:
@@ -82,16 +84,20 @@ class _Mj:
             for k, s in enumerate((a, b)):
                 mujoco.mj_objectAcceleration(self.m, self.d, mujoco.mjtObj.mjOBJ_SITE, s, acc[k], 0)
             out.append(acc[0, 3:] - acc[1, 3:])
-        return float(np.max(np.abs(out)))
+        return np.concatenate(out)
 
-    def K(self):
-        """Absolute row sums (n,) of y's rows of M⁻¹Jᵀ(JM⁻¹Jᵀ)⁻¹ (MuJoCo's M, connect Jacobian J)."""
+    def K_matrix(self):
+        """y's rows (n, 3 n_legs) of M⁻¹Jᵀ(JM⁻¹Jᵀ)⁻¹ (MuJoCo's M, connect Jacobian J)."""
         m, d = self.m, self.d
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, M)
         J = d.efc_J.reshape(-1, m.nv)[self.rows()]
         MJ = np.linalg.solve(M, J.T)
-        return np.abs((MJ @ np.linalg.inv(J @ MJ))[self.idx[-self.n:]]).sum(1)
+        return (MJ @ np.linalg.inv(J @ MJ))[self.idx[-self.n:]]
+
+    def K(self):
+        """K_j (n,): the absolute row sums of :meth:`K_matrix`."""
+        return np.abs(self.K_matrix()).sum(1)
 
 
 def test_structure(case):
@@ -117,12 +123,18 @@ def test_accelerations_match(case):
         mj.set(st["q"][k], st["qd"][k], u[k])
         r, rd = mj.gap()
         assert r < 1e-12 and rd < 1e-12  # a consistent state: the loops closed in position and velocity
-        a_r = mj.gap_acceleration()
-        err = np.abs(mj.d.qacc[mj.idx[-n:]] - st["a"][k])
-        assert np.all(err <= 2.0 * mj.K() * a_r), (err, mj.K() * a_r)
+        a_r, Km = mj.gap_acceleration(), mj.K_matrix()
+        scale = np.max(np.abs(st["a"][k]))
+        delta = mj.d.qacc[mj.idx[-n:]] - st["a"][k]
+        bound = 2.0 * np.abs(Km).sum(1) * np.max(np.abs(a_r))
+        assert np.all(np.abs(delta) <= bound), (delta, bound)
+        # sharper: at one state MuJoCo's M, J and forces are the same, so its whole difference is the
+        # softness correction K a_r; the rest must be within the Pinocchio comparison's 1e-8 relative
+        assert np.max(np.abs(delta - Km @ a_r)) < 1e-8 * scale, (delta, Km @ a_r)
+        a_r = np.max(np.abs(a_r))
         # the softness is small: impedance 0.9999 yields 1e-4 of the constraint forces, which reach ~10× the
         # net forces here (measured ≤ 2.1e-4 of max |ÿ| on the 3UPS/PU, ≤ 1.0e-3 on the Delta)
-        assert np.max(mj.K() * a_r) < 3e-3 * np.max(np.abs(st["a"][k]))
+        assert np.max(mj.K() * a_r) < 3e-3 * scale
 
 
 def test_open_loop_motion_matches(case):
