@@ -103,3 +103,32 @@ def test_readme_example_runs_and_prints_right_numbers(capsys):
         ok_grad = np.abs(fd_entries - value) <= half_unit + 1e-4 * np.abs(fd_entries)
         assert ok_traj.any() or ok_grad.any(), (
             f"printed {value!r} is neither a figure of traj nor an entry of the gradient\n{out}")
+
+
+def _own_robot_source():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert len(blocks) >= 2, "README has no 'your own robot' example (its second python block)"
+    return blocks[1]
+
+
+def test_readme_own_robot_example(capsys):
+    """The second block builds a robot from a description, simulates it and differentiates the final
+    height w.r.t. the platform mass: the gradient against central differences of the same compiled
+    function, the holding forces against zero acceleration of the plant, and the printed numbers."""
+    ns = {}
+    exec(compile(_own_robot_source(), str(README), "exec"), ns)
+    out = capsys.readouterr().out
+    f = lambda m: float(ns["height_and_grad"](m)[0])
+    m, h = float(ns["mass"]), 1e-4
+    fd = (f(m + h) - f(m - h)) / (2 * h)
+    grad = float(ns["grad"])
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-9)
+    assert grad < 0 and f(m) < float(ns["y0"][0])  # a heavier platform sinks under the same forces
+    # the holding forces hold the nominal robot: zero acceleration at home (1e-9 m/s², rad/s²)
+    robot, params, y0, u = ns["robot"], ns["params"], ns["y0"], ns["u_hold"]
+    s0 = np.concatenate([np.asarray(y0), np.zeros(3)])
+    acc = np.asarray(robot.plant().dynamics(params, s0, u, np.zeros(3)))[3:]
+    assert np.max(np.abs(acc)) < 1e-9, acc
+    expected = list(np.round(np.asarray(u), 3)) + [m, f(m), fd]
+    for value, half_unit in _printed_numbers(out):
+        assert any(abs(value - e) <= half_unit + 1e-6 * abs(e) for e in expected), (value, out)
