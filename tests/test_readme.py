@@ -129,6 +129,8 @@ def test_readme_own_robot_example(capsys):
     s0 = np.concatenate([np.asarray(y0), np.zeros(3)])
     acc = np.asarray(robot.plant().dynamics(params, s0, u, np.zeros(3)))[3:]
     assert np.max(np.abs(acc)) < 1e-9, acc
-    expected = list(np.round(np.asarray(u), 3)) + [m, f(m), fd]
+    step, steps = ns["final_height"].__defaults__
+    horizon = step * steps  # the printed z(T s)
+    expected = list(np.round(np.asarray(u), 3)) + [m, horizon, f(m), fd]
     for value, half_unit in _printed_numbers(out):
         assert any(abs(value - e) <= half_unit + 1e-6 * abs(e) for e in expected), (value, out)
