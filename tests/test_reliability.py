@@ -553,7 +553,9 @@ BAD_COMMAND_LINES = [
     ("experiments.ups_pu_comparison.run", ["--noise-y", "1", "-1", "0"], "--noise-y"),
     ("experiments.rrc_nn_tsmc.run", ["--substeps", "0"], "--substeps"),
     ("experiments.rrc_nn_tsmc.run", ["--sign-eps", "nan"], "--sign-eps"),
-    ("experiments.tuning_comparison", ["--lr", "-0.1"], "--lr"),
+    ("experiments.tuning_comparison", ["--budget", "-1"], "--budget"),
+    ("experiments.tuning_comparison", ["--methods", "gradient,nope"], "--methods"),
+    ("experiments.tuning_comparison", ["--read-offs", "400,99999"], "--read-offs"),
     ("experiments.benchmarks.__main__", ["--batches", "1,0"], "--batches"),
     ("experiments.benchmarks.dynamics", ["--robots", "nope"], "--robots"),
     ("experiments.benchmarks.monte_carlo", ["--devices", "two"], "--devices"),
@@ -564,7 +566,7 @@ BAD_COMMAND_LINES = [
 @pytest.mark.parametrize("module, argv, option", BAD_COMMAND_LINES, ids=[f"{m.split('.')[-2 if m.endswith(('run', '__main__')) else -1]} {' '.join(a)}" for m, a, _ in BAD_COMMAND_LINES])
 def test_bad_command_line_is_refused_the_argparse_way(module, argv, option, tmp_path, capsys):
     out = tmp_path / "out"
-    extra = [] if module.endswith(("compare_runs", "benchmarks.dynamics", "tuning_comparison")) else ["--out", str(out)]
+    extra = [] if module.endswith(("compare_runs", "benchmarks.dynamics")) else ["--out", str(out)]
     main = _cli(module)
     with pytest.raises(SystemExit) as exit_:
         main(argv + extra)

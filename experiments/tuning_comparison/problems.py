@@ -93,7 +93,9 @@ class Compiled:
             (value, terms), g = vg(unravel(x), b, n)
             return (value, jnp.sum(terms["diverged"] > 0)), jax.flatten_util.ravel_pytree(g)[0]
 
-        self.value_and_grad = jax.jit(value_and_grad)
+        # the tuner's own compile options (XLA:CPU without fusion emitters: its reverse pass ran ~2x
+        # faster, tuning/trainer.py), so the contest's r is the cost the tuning CLI pays
+        self.value_and_grad = jax.jit(value_and_grad, compiler_options=trainer.compiler_options())
 
     @property
     def n_parameters(self) -> int:

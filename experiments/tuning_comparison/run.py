@@ -265,8 +265,9 @@ def goal(summary: dict, budget: float, high_dim: bool) -> dict | None:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    _resolve(args)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    at.guard(parser, _resolve, args, catch=(at.UsageError,))  # one argparse-style line, exit 2
     import jax
 
     jax.config.update("jax_enable_x64", True)
