@@ -60,12 +60,20 @@ def problem_table(name: str, p: dict, read_offs) -> str:
                   f"({min(tr)}–{max(tr)} line-search trials; stops: "
                   f"{', '.join(sorted({i.get('stop', '?') for i in info}))})."]
     if cf:
-        be = cf["break_even_ratio"]
         lines += [f"Re-costed at r = {cf['ratio']:g} (the issue's target; same iterates): rollouts to 10 % "
                   f"{_r10(cf['rollouts_to_10pct'])}. Break-even r for the goal against CMA-ES (median over "
-                  f"seeds): {'—' if be is None else f'{be:.2g}'} (per seed: "
-                  f"{', '.join('—' if v is None else f'{v:.2g}' for v in cf['break_even_ratio_per_seed'])}).", ""]
+                  f"seeds): {_break_even(cf['break_even_ratio'])} (per seed: "
+                  f"{', '.join(_break_even(v) for v in cf['break_even_ratio_per_seed'])}; none = the "
+                  f"line search's forward evaluations alone cost more than the goal allows).", ""]
     return "\n".join(lines)
+
+
+def _break_even(r) -> str:
+    """A break-even cost ratio: '—' (a method never got within 10 %), 'none' (negative: no r ≥ 0
+    reaches the goal), else the value."""
+    if r is None:
+        return "—"
+    return "none" if r < 0 else f"{r:.2g}"
 
 
 RULES = """\
