@@ -421,7 +421,8 @@ def main(argv=None) -> int:
     before = {k: rollers[k](pr.base_gains, b) for k, (pr, b) in heldout.items()}
 
     # Measured cost of one forward rollout of the training batch (compiled, warm).
-    fwd = jax.jit(lambda g, b: P.rollout_batch(train_problem, g, b).u)
+    # compiled as the tuner's update is (trainer.compiler_options), so the reported ratio is like for like
+    fwd = jax.jit(lambda g, b: P.rollout_batch(train_problem, g, b).u, compiler_options=trainer.compiler_options())
     fwd(train_problem.base_gains, train_batch).block_until_ready()
     ts = time.perf_counter()
     fwd(train_problem.base_gains, train_batch).block_until_ready()

@@ -13,6 +13,7 @@ compiled once per problem and reused for every seed (batches and term norms are 
 """
 from __future__ import annotations
 
+import functools
 import time
 from typing import NamedTuple
 
@@ -84,18 +85,19 @@ class Compiled:
         self.lo, self.hi = np.concatenate(lo), np.concatenate(hi)
         loss = trainer.make_loss(train_problem, weights, cfg)
         eval_loss = trainer.make_loss(eval_problem, weights, cfg)
-        self.one = jax.jit(lambda x, b, n: loss(unravel(x), b, n))
-        self.many = jax.jit(lambda X, b, n: jax.vmap(lambda x: _summary(loss(unravel(x), b, n)))(X))
-        self.heldout_many = jax.jit(lambda X, b, n: jax.vmap(lambda x: _summary(eval_loss(unravel(x), b, n)))(X))
+        # every executable with the tuner's compile options: the forward evaluations the black-box
+        # methods pay for and the r the gradient is charged by come from the same compiler
+        jit = functools.partial(jax.jit, compiler_options=trainer.compiler_options())
+        self.one = jit(lambda x, b, n: loss(unravel(x), b, n))
+        self.many = jit(lambda X, b, n: jax.vmap(lambda x: _summary(loss(unravel(x), b, n)))(X))
+        self.heldout_many = jit(lambda X, b, n: jax.vmap(lambda x: _summary(eval_loss(unravel(x), b, n)))(X))
         vg = trainer.value_and_grad(lambda th, b, n: loss(th, b, n), cfg.grad_mode)
 
         def value_and_grad(x, b, n):
             (value, terms), g = vg(unravel(x), b, n)
             return (value, jnp.sum(terms["diverged"] > 0)), jax.flatten_util.ravel_pytree(g)[0]
 
-        # the tuner's own compile options (XLA:CPU without fusion emitters: its reverse pass ran ~2x
-        # faster, tuning/trainer.py), so the contest's r is the cost the tuning CLI pays
-        self.value_and_grad = jax.jit(value_and_grad, compiler_options=trainer.compiler_options())
+        self.value_and_grad = jit(value_and_grad)
 
     @property
     def n_parameters(self) -> int:
