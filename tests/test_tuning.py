@@ -183,3 +183,24 @@ def test_loss_terms_on_a_hand_made_trajectory():
     Td = namedtuple("Td", "t error u u_demand diverged")
     terms_d = objective.loss_terms(Td(t, e, jnp.clip(u, -2.0, 2.0), u, jnp.asarray(False)), u_limit=2.0)
     assert float(terms_d["saturation"]) == pytest.approx(1.0)
+
+
+def test_batch_keeps_parameters_shared_by_every_rollout_unbatched_and_rolls_out_the_same():
+    # regression (performance.md §6): make_batch used to broadcast the geometry to (B, ...), which
+    # cost the 3UPS/PU closed loop ≈ 1.3× per robot-step; the shared leaves are now (1, ...)
+    from jaxrobot.scenarios import SamplerConfig
+    from tuning import problem as P
+
+    pr = P.named_problem("ups_pu", "hclsmc_observer", scenario_kwargs=dict(horizon=0.02))
+    batch = P.make_batch(pr, jax.random.PRNGKey(0), 3, SamplerConfig(mismatch=0.2))
+    pp = batch.plant_params
+    assert pp.mp.shape == (3,) and len(set(np.asarray(pp.mp).tolist())) == 3  # masses vary per rollout
+    assert pp.r_a.shape == (1,) and pp.com_p.shape == (1, 3)  # geometry is shared
+    full = batch._replace(plant_params=P.full_params(batch))
+    assert full.plant_params.com_p.shape == (3, 3)
+    run = jax.jit(lambda b: P.rollout_batch(pr, pr.base_gains, b).state)
+    # the same rollouts up to round-off (XLA folds the shared constants)
+    np.testing.assert_allclose(run(batch), run(full), rtol=1e-12, atol=1e-14)
+    sub = P.take(batch, np.array([2, 0]))
+    assert sub.plant_params.r_a.shape == (1,) and sub.plant_params.mp.shape == (2,)
+    np.testing.assert_allclose(run(sub), run(batch)[np.array([2, 0])], rtol=1e-12, atol=1e-14)

@@ -75,6 +75,31 @@ def test_every_method_respects_the_budget_and_keeps_the_training_best(method):
         assert rec.counts["evaluations"] == 100 // 4
 
 
+def test_gradient_restarts_where_the_line_search_fails_instead_of_stopping_with_budget_left():
+    # f = |x − a|², but for x0 > 0.2 the oracle's gradient points uphill (as a gradient through a
+    # chaotic or kinked closed loop can): the Armijo search fails along every direction it
+    # tries there. The plain method (max_restarts=0) stops with budget unused; the default
+    # restarts from the perturbed incumbent, spends the budget and ends lower (regression: 3 of
+    # 5 seeds of the 135-parameter contest problem stopped with 30-80 % of their budget unused)
+    a = np.array([0.5, -0.3])
+    f = lambda x: float(np.sum((np.asarray(x) - a) ** 2))
+    grad = lambda x: 2 * (x - a) * (-1.0 if x[0] > 0.2 else 1.0)
+    many = lambda X: (np.array([f(x) for x in X]), np.zeros(len(X)))
+    x0, lo, hi = np.zeros(2), np.full(2, -1.0), np.full(2, 1.0)
+    runs = {}
+    for restarts in (0, 1000):
+        rec = M.Recorder(400, 1, 3.0, x0, f(x0), many, lambda x: (f(x), 0), lambda x: ((f(x), 0), grad(x)))
+        info = {}
+        M.gradient(rec, lo, hi, 0, max_restarts=restarts, info=info)
+        runs[restarts] = (rec, info)
+    plain, plain_info = runs[0]
+    rec, info = runs[1000]
+    assert plain_info["stop"] == "line search failed" and plain.cost < 200
+    assert info["stop"] == "budget" and info["restarts"] >= 1 and rec.cost > 400 - 4
+    assert rec.best_f < plain.best_f
+    assert np.all(rec.best_x >= lo) and np.all(rec.best_x <= hi)
+
+
 def test_budget_is_charged_per_rollout_and_refused_beyond():
     calls = []
     many, one, vg = _oracles(np.ones(2), calls)

@@ -37,7 +37,7 @@ class Problem(NamedTuple):
 
 
 class Batch(NamedTuple):
-    plant_params: Any
+    plant_params: Any  # leaves (B, ...) per rollout, or (1, ...) where every rollout has the same value
     state0: Array  # (B, n_s)
     disturbance: Any  # Partial with (B, ...) leaves
     noise: Optional[Array]  # (B, N, 2, n) or None
@@ -53,7 +53,50 @@ def make_batch(problem: Problem, key: Array, n: int, cfg: sc.SamplerConfig) -> B
     pp, s0, dist, noise = jax.vmap(lambda p, k: sc.perturbed_inputs(problem.scenario, problem.scale_inertia, p, k,
                                                                     cfg.step_rise))(pert, keys)
     has_noise = bool(jnp.any(pert.noise_std != 0))
-    return Batch(pp, s0, dist, noise if has_noise else None, pert.mass_scale)
+    return Batch(_shared_leaves(pp, problem.scenario.plant_params), s0, dist, noise if has_noise else None,
+                 pert.mass_scale)
+
+
+def _shared_leaves(batched, nominal):
+    """The leaves of ``batched`` (B, ...) that equal the nominal value in every rollout, as (1, ...).
+
+    The inertia scaling changes the masses only; vmap broadcasts the geometry to (B, ...) all
+    the same. Kept per rollout, every geometric constant is a loaded array in each step of the
+    scan instead of a constant XLA can fold (zeros, ones): the 3UPS/PU closed loop ran ≈ 1.3×
+    slower per robot-step at batch 1024 (docs/results/performance.md §6). Traced inputs
+    (``make_batch`` under ``jit``) are kept as they are.
+    """
+    def one(a, a0):
+        if isinstance(a, jax.core.Tracer) or isinstance(a0, jax.core.Tracer):
+            return a
+        a0 = jnp.asarray(a0)
+        if a.shape[1:] == a0.shape and bool(jnp.all(a == a0)):
+            return jnp.asarray(a0, a.dtype)[None]
+        return a
+
+    return jax.tree_util.tree_map(one, batched, nominal)
+
+
+def batch_size(batch: Batch) -> int:
+    return int(batch.state0.shape[0])
+
+
+def params_axes(batch: Batch):
+    """vmap ``in_axes`` of ``batch.plant_params``: 0 per rollout, None for a shared (1, ...) leaf."""
+    B = batch_size(batch)
+    return jax.tree_util.tree_map(lambda a: None if (B > 1 and a.shape[0] == 1) else 0, batch.plant_params)
+
+
+def unbatched_params(batch: Batch):
+    """``batch.plant_params`` with its shared leaves squeezed (to pair with :func:`params_axes`)."""
+    B = batch_size(batch)
+    return jax.tree_util.tree_map(lambda a: a[0] if (B > 1 and a.shape[0] == 1) else a, batch.plant_params)
+
+
+def full_params(batch: Batch):
+    """``batch.plant_params`` with every leaf (B, ...) (shared leaves broadcast)."""
+    B = batch_size(batch)
+    return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (B,) + a.shape[1:]), batch.plant_params)
 
 
 def rollout(problem: Problem, gains: Any, plant_params, state0, disturbance, noise):
@@ -64,16 +107,20 @@ def rollout(problem: Problem, gains: Any, plant_params, state0, disturbance, noi
 
 def rollout_batch(problem: Problem, gains: Any, batch: Batch):
     """Trajectories of every rollout of the batch (leading axis B)."""
+    pp, axes = unbatched_params(batch), params_axes(batch)
     if batch.noise is None:
-        return jax.vmap(lambda pp, s0, d: rollout(problem, gains, pp, s0, d, None))(
-            batch.plant_params, batch.state0, batch.disturbance)
-    return jax.vmap(lambda pp, s0, d, w: rollout(problem, gains, pp, s0, d, w))(
-        batch.plant_params, batch.state0, batch.disturbance, batch.noise)
+        return jax.vmap(lambda pp, s0, d: rollout(problem, gains, pp, s0, d, None), in_axes=(axes, 0, 0))(
+            pp, batch.state0, batch.disturbance)
+    return jax.vmap(lambda pp, s0, d, w: rollout(problem, gains, pp, s0, d, w), in_axes=(axes, 0, 0, 0))(
+        pp, batch.state0, batch.disturbance, batch.noise)
 
 
 def take(batch: Batch, idx) -> Batch:
-    """The sub-batch at indices ``idx`` (a slice or index array)."""
-    return jax.tree_util.tree_map(lambda a: a[idx], batch)
+    """The sub-batch at indices ``idx`` (a slice or index array); shared parameter leaves stay shared."""
+    B = batch_size(batch)
+    pp = jax.tree_util.tree_map(lambda a: a if (B > 1 and a.shape[0] == 1) else a[idx], batch.plant_params)
+    rest = jax.tree_util.tree_map(lambda a: a[idx], batch._replace(plant_params=()))
+    return rest._replace(plant_params=pp)
 
 
 # --------------------------------------------------------------------------

@@ -137,7 +137,7 @@ def worker_profile(spec: dict) -> dict:
     s = pr.scenario
     batch = P.make_batch(pr, jax.random.PRNGKey(0), B, SamplerConfig())
     gains = pr.base_gains
-    pp, S = batch.plant_params, batch.state0
+    pp, S = P.full_params(batch), batch.state0
     U = jnp.broadcast_to(jnp.asarray(ups_pu.static_leg_forces(s.plant_params, s.state0[:3])), (B, 3))
     Dd = jnp.zeros((B, 3))
     model_fn = lambda y, yd: s.plant.control_model(s.model_params, y, yd)

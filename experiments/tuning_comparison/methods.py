@@ -125,19 +125,27 @@ def _two_loop(g, pairs):
 
 
 def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int = 10, c1: float = 1e-4,
-             max_step: float = 1.0, max_trials: int = 12, info: Optional[dict] = None) -> None:
+             max_step: float = 1.0, max_trials: int = 12, restart_scale: float = 0.3, max_restarts: int = 1000,
+             info: Optional[dict] = None) -> None:
     """Projected L-BFGS with Armijo backtracking on the training loss (see the package docstring).
 
     Active set: a variable at a bound whose negative gradient points out of the box is held
     (its gradient component and step are zero), so the quasi-Newton direction is computed on
     the free variables only. A line search that fails on a quasi-Newton direction resets the
-    memory and retries along the scaled steepest descent; one that fails on that ends the run
-    (a stationary point of the projected problem within the trial resolution).
+    memory and retries along the scaled steepest descent. One that fails on that too means
+    the gradient does not predict the loss even over steps of 2⁻¹¹σ (a kink of the piecewise
+    smooth loss: a peak-demand maximum, a failure code, a tanh-smoothed sign): the method
+    RESTARTS from the incumbent perturbed by ``restart_scale · σ · N(0, I)`` (projected; a
+    new value-and-gradient, an empty memory; the scale halves with every restart that does
+    not find a new incumbent, and resets when one does) instead of stopping with budget left.
+    ``max_restarts = 0`` is the plain method (it stops there).
     """
     info = info if info is not None else {}
-    info.update(iterations=0, line_search_trials=0, resets=0, stop="budget")
+    info.update(iterations=0, line_search_trials=0, resets=0, restarts=0, stop="budget")
     eps = 1e-12
+    rng = np.random.default_rng(seed + 7)
     x = _clip(rec.best_x.copy(), lo, hi)
+    level, trail_at_restart = 0, None  # halvings of the restart scale; incumbents at the last restart
     try:
         f, g = rec.value_and_grad(x)
         pairs = []
@@ -145,33 +153,43 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
             g = np.where(np.isfinite(g), g, 0.0)
             held = ((x <= lo + eps) & (g > 0)) | ((x >= hi - eps) & (g < 0))
             gf = np.where(held, 0.0, g)
-            if not np.any(gf) or not np.isfinite(f):
-                info["stop"] = "stationary" if np.isfinite(f) else "nonfinite"
-                return
-            d = _two_loop(gf, pairs) if pairs else None
-            if d is not None:
-                d = np.where(held, 0.0, d)
-            if d is None or gf @ d >= 0:
-                pairs = []
-                d = -gf * (sigma / np.max(np.abs(gf)))
-            scale = np.max(np.abs(d))
-            if scale > max_step:
-                d = d * (max_step / scale)
-            t, accepted = 1.0, False
-            for _ in range(max_trials):
-                x_new = _clip(x + t * d, lo, hi)
-                f_new = rec.one(x_new)
-                info["line_search_trials"] += 1
-                if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
-                    accepted = True
-                    break
-                t *= 0.5
-            if not accepted:
-                if not pairs:
-                    info["stop"] = "line search failed"
+            stuck = not np.any(gf) or not np.isfinite(f)
+            if not stuck:
+                d = _two_loop(gf, pairs) if pairs else None
+                if d is not None:
+                    d = np.where(held, 0.0, d)
+                if d is None or gf @ d >= 0:
+                    pairs = []
+                    d = -gf * (sigma / np.max(np.abs(gf)))
+                scale = np.max(np.abs(d))
+                if scale > max_step:
+                    d = d * (max_step / scale)
+                t, accepted = 1.0, False
+                for _ in range(max_trials):
+                    x_new = _clip(x + t * d, lo, hi)
+                    f_new = rec.one(x_new)
+                    info["line_search_trials"] += 1
+                    if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
+                        accepted = True
+                        break
+                    t *= 0.5
+                if not accepted and pairs:
+                    pairs = []
+                    info["resets"] += 1
+                    continue
+                stuck = not accepted
+            if stuck:  # stationary within the trial resolution, or a kink: restart near the incumbent
+                if info["restarts"] >= max_restarts:
+                    info["stop"] = ("nonfinite" if not np.isfinite(f) else "stationary" if not np.any(gf)
+                                    else "line search failed")
                     return
+                if trail_at_restart is not None:  # did the descent since the last restart find anything?
+                    level = 0 if len(rec.trail) > trail_at_restart else level + 1
+                trail_at_restart = len(rec.trail)
+                x = _clip(rec.best_x + (restart_scale * sigma * 0.5 ** level) * rng.standard_normal(x.size), lo, hi)
+                f, g = rec.value_and_grad(x)
                 pairs = []
-                info["resets"] += 1
+                info["restarts"] += 1
                 continue
             f_next, g_next = rec.value_and_grad(x_new)
             s, y = x_new - x, np.where(np.isfinite(g_next), g_next, 0.0) - g
