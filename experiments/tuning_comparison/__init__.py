@@ -22,6 +22,10 @@ Methods (:mod:`.methods`):
   scaled so that its largest component is σ (the black-box methods' initial search scale),
   and every step is capped at ``|Δθ|∞ ≤ 1`` (a factor e on a log variable). Each line-search
   trial is a forward evaluation of the batch; each accepted point costs a value-and-gradient.
+  Where the search fails along the steepest descent too (a kink of the piecewise-smooth loss,
+  or a gradient that does not predict the loss), it restarts from the incumbent perturbed by
+  ``0.3 σ · N(0, I)`` with an empty memory (the scale halves after every restart that found no
+  new incumbent) instead of stopping with budget left.
   The gradient is ``tuning.trainer.value_and_grad(loss, grad_mode)`` (the tuner's).
 * ``cma_es`` — ``cma`` (σ₀ = σ, default population λ = 4 + ⌊3 ln P⌋); a generation is ONE
   ``vmap``-ped call over λ × batch; CMA-ES is told ``f(P(x)) + ‖x − P(x)‖²`` (so it learns

@@ -56,8 +56,9 @@ def problem_table(name: str, p: dict, read_offs) -> str:
     if info:
         it = [i.get("iterations", 0) for i in info]
         tr = [i.get("line_search_trials", 0) for i in info]
+        rs = [i.get("restarts", 0) for i in info]
         lines += [f"The gradient tuner afforded {min(it)}–{max(it)} L-BFGS iterations per seed "
-                  f"({min(tr)}–{max(tr)} line-search trials; stops: "
+                  f"({min(tr)}–{max(tr)} line-search trials, {min(rs)}–{max(rs)} restarts; stops: "
                   f"{', '.join(sorted({i.get('stop', '?') for i in info}))})."]
     if cf:
         lines += [f"Re-costed at r = {cf['ratio']:g} (the issue's target; same iterates): rollouts to 10 % "
@@ -90,7 +91,9 @@ than the CLI's (4–5 s) for cost; they are stated per problem.
 Methods: `gradient` = projected L-BFGS (memory 10, free variables only) with an Armijo backtracking line
 search on the training loss (no learning rate to sweep: step 1 along the curvature-scaled quasi-Newton
 direction, halved until the sufficient-decrease test holds; the first step is scaled to σ = 0.3 in its
-largest component, every step capped at |Δθ|∞ ≤ 1); `cma_es` = `cma` with σ0 = 0.3 and its default
+largest component, every step capped at |Δθ|∞ ≤ 1; where the search fails along the steepest descent
+too — a kink of the piecewise-smooth loss — it restarts from the incumbent perturbed by 0.3σ·N(0, I),
+the scale halved after every restart that found nothing, instead of stopping with budget left); `cma_es` = `cma` with σ0 = 0.3 and its default
 population, one vmapped call per generation; `random_search` = P(σ·N(0, I)) around the start in the same
 chunks; `tpe` = Optuna's multivariate TPE with a constant liar in the box |θ| ≤ 1 (clipped to the bounds),
 the start told to it as a known trial.
