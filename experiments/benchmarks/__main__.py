@@ -138,6 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sections", type=at.checked(at.name_list(SECTIONS, allow_empty=False)), default=",".join(SECTIONS), help=f"comma list of {SECTIONS}")
     p.add_argument("--batches", type=at.checked(at.int_list()), default="1,64,1024,8192")
     p.add_argument("--steps", type=at.checked(at.int_list()), default="1000,250,50,20", help="control steps (1 ms) per batch size")
+    p.add_argument("--layouts", type=at.checked(at.name_list(("vmap", "sharded"), allow_empty=False)), default="vmap,sharded",
+                   help="throughput rows: 'vmap' = jit(rollout_batch) on one CPU device, as the tuner runs; 'sharded' = "
+                        "one CPU device per core (shard_map) with lax.map chunks and the unrolled RK4, as the "
+                        "Monte-Carlo CLI runs a large batch")
+    p.add_argument("--chunk", type=at.positive_int, default=256, help="rollouts per lax.map chunk of the sharded layout")
     p.add_argument("--dtypes", type=at.checked(at.name_list(("float32", "float64"), allow_empty=False)), default="float32,float64")
     p.add_argument("--repeats", type=at.positive_int, default=5, help="timed warm runs per figure (median)")
     p.add_argument("--budget", type=at.finite_positive_float, default=15.0, help="seconds of timed runs per figure (fewer repeats if longer)")
@@ -178,10 +183,21 @@ def plan(args) -> list:
     common = dict(repeats=args.repeats, budget_s=args.budget, xla_flags=args.xla_flags)
     specs = []
     if "throughput" in sections:
-        for robot, ctrl in (("ups_pu", "hclsmc_observer"), ("rrc", "nn_tsmc")):
-            for dt in args.dtypes.split(","):
-                specs.append(dict(task="throughput", robot=robot, controller=ctrl, dtype=dt, row_timeout_s=args.row_timeout,
-                                  batches=_ints(args.batches), steps=_ints(args.steps), **common))
+        n_dev = os.cpu_count() or 1
+        for layout in args.layouts.split(","):
+            pairs = list(zip(_ints(args.batches), _ints(args.steps)))
+            extra = {}
+            if layout == "sharded":  # one CPU device per core, as the Monte-Carlo CLI runs (--host-devices auto)
+                pairs = [(b, n) for b, n in pairs if b % n_dev == 0 and (b // n_dev) % min(args.chunk, b // n_dev) == 0
+                         and b >= 2 * n_dev]
+                extra = dict(chunk=args.chunk, xla_flags=(args.xla_flags + f" --xla_force_host_platform_device_count={n_dev}").strip())
+            if not pairs:
+                continue
+            for robot, ctrl in (("ups_pu", "hclsmc_observer"), ("rrc", "nn_tsmc")):
+                for dt in args.dtypes.split(","):
+                    specs.append(dict(task="throughput", robot=robot, controller=ctrl, dtype=dt, row_timeout_s=args.row_timeout,
+                                      batches=[b for b, _ in pairs], steps=[n for _, n in pairs], layout=layout,
+                                      **dict(common, **extra)))
     if "profile" in sections:
         specs.append(dict(task="profile", dtype="float32", batch=64 if args.quick else 1024,
                           n_steps=20 if args.quick else 100, **common))

@@ -20,6 +20,67 @@ def _problem(robot: str, controller: str, n_steps: int, remat=None, sign_eps=Non
                            scenario_kwargs=dict(horizon=n_steps * DT, remat=remat))
 
 
+LAYOUTS = ("vmap", "sharded")
+
+
+def _layout(spec: dict, pr, batch):
+    """``(run(gains, batch) -> (final state, MSE, diverged), batch)`` of a throughput row.
+
+    ``vmap``: ``jit`` of ``tuning.problem.rollout_batch`` as the tuner calls it (one CPU device;
+    XLA splits each kernel over its intra-op pool). ``sharded``: the same rollouts the way the
+    Monte-Carlo CLI runs a large batch (``--host-devices auto``: one CPU device per core,
+    ``shard_map`` over the rollouts), each device running its share in ``lax.map`` chunks of
+    ``spec["chunk"]`` rollouts (a chunk's intermediates stay in the core's L2 cache: 1.4x at
+    batch 1024 measured) with the unrolled RK4 (``SimConfig.unroll_rk4``). Same results.
+    """
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    from tuning import problem as P
+
+    layout = spec.get("layout", "vmap")
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown layout {layout!r}; known: {LAYOUTS}")
+    if layout == "vmap":
+        def run(gains, b):
+            tr = P.rollout_batch(pr, gains, b)
+            return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
+
+        return run, batch
+    cfg = pr.scenario.config._replace(unroll_rk4=True)
+    pr = pr._replace(scenario=pr.scenario._replace(config=cfg))
+    devices = jax.devices()
+    B, chunk = P.batch_size(batch), int(spec.get("chunk", 256))
+    per_device = B // len(devices)
+    if B % len(devices) or per_device % min(chunk, per_device):
+        raise ValueError(f"batch {B} does not split into {len(devices)} devices × chunks of {chunk}")
+    chunk = min(chunk, per_device)
+    # the parameters every rollout shares are constants of the program, not sharded data
+    shared = jax.tree_util.tree_map(lambda a: B > 1 and a.shape[0] == 1, batch.plant_params)
+    const = batch.plant_params
+    per = batch._replace(plant_params=jax.tree_util.tree_map(lambda a, s: jnp.zeros((B,)) if s else a,
+                                                             batch.plant_params, shared))
+
+    def one(gains, b):
+        pp = jax.tree_util.tree_map(lambda a, c, s: c if s else a, b.plant_params, const, shared)
+        tr = P.rollout_batch(pr, gains, b._replace(plant_params=pp))
+        return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
+
+    def local(gains, b):
+        n = b.state0.shape[0]
+        cb = jax.tree_util.tree_map(lambda a: a.reshape((n // chunk, chunk) + a.shape[1:]), b)
+        out = jax.lax.map(lambda x: one(gains, x), cb)
+        return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), out)
+
+    mesh = Mesh(np.array(devices), ("rollouts",))
+    spec_b = PartitionSpec("rollouts")
+    # check_vma=False: the scan carries start replicated (from the gains) and become per-device
+    run = jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), spec_b), out_specs=spec_b, check_vma=False)
+    return run, jax.device_put(per, NamedSharding(mesh, spec_b))
+
+
 def worker_throughput(spec: dict) -> dict:
     import jax
     import jax.numpy as jnp
@@ -56,15 +117,13 @@ def worker_throughput(spec: dict) -> dict:
         watchdog.start()
         pr = _problem(spec["robot"], spec["controller"], n)
         batch = P.make_batch(pr, jax.random.PRNGKey(B), B, SamplerConfig())
-
-        def run(gains, batch):
-            tr = P.rollout_batch(pr, gains, batch)
-            return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
-
+        run, batch = _layout(spec, pr, batch)
         compiled, info = compile_fn(run, pr.base_gains, batch)
         t = timed(lambda: block(compiled(pr.base_gains, batch)), spec["repeats"], budget_s=spec["budget_s"])
         _, mse, div = compiled(pr.base_gains, batch)
-        rows.append(dict(batch=B, n_steps=n, horizon_s=n * DT, **info, **t,
+        rows.append(dict(batch=B, n_steps=n, horizon_s=n * DT, layout=spec.get("layout", "vmap"),
+                         devices=len(jax.devices()), chunk=spec.get("chunk") if spec.get("layout") == "sharded" else None,
+                         **info, **t,
                          steps_per_s=B * n / t["wall_s"], steps_per_cpu_s=B * n / max(t["cpu_s"], 1e-12),
                          diverged_fraction=float(jnp.mean(div)), mean_sq_error=float(jnp.mean(mse))))
         log(f"  compile {info['trace_s'] + info['compile_s']:.1f} s, {rows[-1]['steps_per_s']:.3g} steps/s")

@@ -1,0 +1,58 @@
+"""experiments.benchmarks' throughput layouts compute the same rollouts: the sharded layout
+(one CPU device per core, shard_map, lax.map chunks, unrolled RK4) against jit(rollout_batch)."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+SCRIPT = r"""
+import json, jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+from experiments.benchmarks import closed_loop as cl
+from jaxrobot.scenarios import SamplerConfig
+from tuning import problem as P
+pr = cl._problem("ups_pu", "hclsmc_observer", 30)
+batch = P.make_batch(pr, jax.random.PRNGKey(1), 8, SamplerConfig())
+out = {}
+for layout in ("vmap", "sharded"):
+    run, b = cl._layout(dict(layout=layout, chunk=2), pr, batch)
+    final, mse, div = jax.jit(run)(pr.base_gains, b)
+    out[layout] = dict(final=np.asarray(final).tolist(), mse=np.asarray(mse).tolist(), div=np.asarray(div).tolist())
+out["devices"] = len(jax.devices())
+print("RESULT" + json.dumps(out))
+"""
+
+
+def test_sharded_layout_gives_the_rollouts_of_rollout_batch():
+    import numpy as np
+
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip())
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run([sys.executable, "-c", SCRIPT], cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    line = [s for s in proc.stdout.splitlines() if s.startswith("RESULT")]
+    assert line, proc.stderr[-3000:]
+    out = json.loads(line[0][len("RESULT"):])
+    assert out["devices"] == 2
+    a, b = out["vmap"], out["sharded"]
+    # the unrolled RK4 and the per-device programs round differently: agreement to round-off
+    np.testing.assert_allclose(b["final"], a["final"], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(b["mse"], a["mse"], rtol=1e-8, atol=1e-20)
+    assert a["div"] == b["div"] == [False] * 8
+
+
+def test_an_unknown_or_unsplittable_layout_is_refused():
+    import jax
+
+    from experiments.benchmarks import closed_loop as cl
+    from jaxrobot.scenarios import SamplerConfig
+    from tuning import problem as P
+
+    pr = cl._problem("ups_pu", "hclsmc_observer", 5)
+    batch = P.make_batch(pr, jax.random.PRNGKey(1), 3, SamplerConfig())
+    with pytest.raises(ValueError, match="unknown layout"):
+        cl._layout(dict(layout="pmap"), pr, batch)
+    if len(jax.devices()) == 1:
+        with pytest.raises(ValueError, match="does not split"):
+            cl._layout(dict(layout="sharded", chunk=2), pr, batch)
