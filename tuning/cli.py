@@ -89,6 +89,9 @@ POSITIVE_FLOAT = at.finite_positive_float
 NON_NEG = at.non_negative_float
 
 
+FORWARD_REPEATS = 5  # warm forward rollouts timed for iteration_cost_over_forward (median)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from jaxrobot import robots
 
@@ -424,9 +427,12 @@ def main(argv=None) -> int:
     # compiled as the tuner's update is (trainer.compiler_options), so the reported ratio is like for like
     fwd = jax.jit(lambda g, b: P.rollout_batch(train_problem, g, b).u, compiler_options=trainer.compiler_options())
     fwd(train_problem.base_gains, train_batch).block_until_ready()
-    ts = time.perf_counter()
-    fwd(train_problem.base_gains, train_batch).block_until_ready()
-    forward_s = time.perf_counter() - ts
+    times = []
+    for _ in range(FORWARD_REPEATS):  # a median: one timed call varied by ±30 % between runs (measured)
+        ts = time.perf_counter()
+        fwd(train_problem.base_gains, train_batch).block_until_ready()
+        times.append(time.perf_counter() - ts)
+    forward_s = float(np.median(times))
 
     gains, state, info = trainer.train(
         train_problem, tunable, train_batch, weights, cfg,
