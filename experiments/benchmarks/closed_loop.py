@@ -122,7 +122,9 @@ def worker_throughput(spec: dict) -> dict:
         t = timed(lambda: block(compiled(pr.base_gains, batch)), spec["repeats"], budget_s=spec["budget_s"])
         _, mse, div = compiled(pr.base_gains, batch)
         rows.append(dict(batch=B, n_steps=n, horizon_s=n * DT, layout=spec.get("layout", "vmap"),
-                         devices=len(jax.devices()), chunk=spec.get("chunk") if spec.get("layout") == "sharded" else None,
+                         devices=len(jax.devices()),
+                         chunk=(min(int(spec.get("chunk", 256)), B // len(jax.devices()))  # as _layout clamps it
+                                if spec.get("layout") == "sharded" else None),
                          **info, **t,
                          steps_per_s=B * n / t["wall_s"], steps_per_cpu_s=B * n / max(t["cpu_s"], 1e-12),
                          diverged_fraction=float(jnp.mean(div)), mean_sq_error=float(jnp.mean(mse))))
