@@ -56,3 +56,22 @@ def test_an_unknown_or_unsplittable_layout_is_refused():
     if len(jax.devices()) == 1:
         with pytest.raises(ValueError, match="does not split"):
             cl._layout(dict(layout="sharded", chunk=2), pr, batch)
+
+
+def test_targets_take_the_fastest_layout_and_the_compile_target_the_vmap_rows():
+    from experiments.benchmarks import tables
+
+    def row(layout, robot, steps, compile_s):
+        return dict(batch=1024, n_steps=100, horizon_s=0.1, layout=layout, devices=2 if layout == "sharded" else 1,
+                    chunk=256 if layout == "sharded" else None, trace_s=0.0, compile_s=compile_s,
+                    steps_per_s=steps, steps_per_cpu_s=steps / 2, diverged_fraction=0.0)
+
+    results = [dict(ok=True, spec=dict(task="throughput", robot="ups_pu", controller="hclsmc_observer",
+                                       dtype="float32"),
+                    rows=[row("vmap", "ups_pu", 5e5, 4.0), row("sharded", "ups_pu", 8e5, 12.0)])]
+    m = tables.summarize(results, dict(load_before=[0, 0, 0], load_after=[0, 0, 0]))
+    by = {t["target"].split(" (")[0]: t for t in m["targets"]}
+    u = next(t for name, t in by.items() if name.startswith("scenario U"))
+    assert u["measured"] == 8e5 and "sharded (2 devices, chunks of 256)" in u["target"] and not u["met"]
+    c = next(t for name, t in by.items() if name.startswith("compile"))
+    assert c["measured"] == 4.0 and c["met"]  # the sharded row's 12 s is reported in its row, not here
