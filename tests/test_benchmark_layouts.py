@@ -17,7 +17,7 @@ pr = cl._problem("ups_pu", "hclsmc_observer", 30)
 batch = P.make_batch(pr, jax.random.PRNGKey(1), 8, SamplerConfig())
 out = {}
 for layout in ("vmap", "sharded"):
-    run, b = cl._layout(dict(layout=layout, chunk=2), pr, batch)
+    run, b, _ = cl._layout(dict(layout=layout, chunk=2), pr, batch)
     final, mse, div = jax.jit(run)(pr.base_gains, b)
     out[layout] = dict(final=np.asarray(final).tolist(), mse=np.asarray(mse).tolist(), div=np.asarray(div).tolist())
 out["devices"] = len(jax.devices())
@@ -75,3 +75,12 @@ def test_targets_take_the_fastest_layout_and_the_compile_target_the_vmap_rows():
     assert u["measured"] == 8e5 and "sharded (2 devices, chunks of 256)" in u["target"] and not u["met"]
     c = next(t for name, t in by.items() if name.startswith("compile"))
     assert c["measured"] == 4.0 and c["met"]  # the sharded row's 12 s is reported in its row, not here
+
+
+def test_sharded_chunk_clamps_to_the_rollouts_per_device_and_refuses_what_does_not_split():
+    from experiments.benchmarks.closed_loop import sharded_chunk
+
+    assert sharded_chunk(1024, 2, 256) == 256
+    assert sharded_chunk(64, 2, 256) == 32  # the row records 32, not the 256 asked for
+    assert sharded_chunk(6, 2, 4) == 3
+    assert sharded_chunk(1, 2, 256) is None and sharded_chunk(1000, 2, 256) is None

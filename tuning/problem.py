@@ -81,16 +81,20 @@ def batch_size(batch: Batch) -> int:
     return int(batch.state0.shape[0])
 
 
+def shared_mask(batch: Batch):
+    """Per leaf of ``batch.plant_params``: True where it is one value for every rollout, (1, ...)."""
+    B = batch_size(batch)
+    return jax.tree_util.tree_map(lambda a: B > 1 and a.shape[0] == 1, batch.plant_params)
+
+
 def params_axes(batch: Batch):
     """vmap ``in_axes`` of ``batch.plant_params``: 0 per rollout, None for a shared (1, ...) leaf."""
-    B = batch_size(batch)
-    return jax.tree_util.tree_map(lambda a: None if (B > 1 and a.shape[0] == 1) else 0, batch.plant_params)
+    return jax.tree_util.tree_map(lambda s: None if s else 0, shared_mask(batch))
 
 
 def unbatched_params(batch: Batch):
     """``batch.plant_params`` with its shared leaves squeezed (to pair with :func:`params_axes`)."""
-    B = batch_size(batch)
-    return jax.tree_util.tree_map(lambda a: a[0] if (B > 1 and a.shape[0] == 1) else a, batch.plant_params)
+    return jax.tree_util.tree_map(lambda a, s: a[0] if s else a, batch.plant_params, shared_mask(batch))
 
 
 def full_params(batch: Batch):
@@ -117,8 +121,7 @@ def rollout_batch(problem: Problem, gains: Any, batch: Batch):
 
 def take(batch: Batch, idx) -> Batch:
     """The sub-batch at indices ``idx`` (a slice or index array); shared parameter leaves stay shared."""
-    B = batch_size(batch)
-    pp = jax.tree_util.tree_map(lambda a: a if (B > 1 and a.shape[0] == 1) else a[idx], batch.plant_params)
+    pp = jax.tree_util.tree_map(lambda a, s: a if s else a[idx], batch.plant_params, shared_mask(batch))
     rest = jax.tree_util.tree_map(lambda a: a[idx], batch._replace(plant_params=()))
     return rest._replace(plant_params=pp)
 

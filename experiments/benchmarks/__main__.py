@@ -188,8 +188,9 @@ def plan(args) -> list:
             pairs = list(zip(_ints(args.batches), _ints(args.steps)))
             extra = {}
             if layout == "sharded":  # one CPU device per core, as the Monte-Carlo CLI runs (--host-devices auto)
-                pairs = [(b, n) for b, n in pairs if b % n_dev == 0 and (b // n_dev) % min(args.chunk, b // n_dev) == 0
-                         and b >= 2 * n_dev]
+                from experiments.benchmarks.closed_loop import sharded_chunk
+
+                pairs = [(b, n) for b, n in pairs if sharded_chunk(b, n_dev, args.chunk) is not None]
                 extra = dict(chunk=args.chunk, xla_flags=(args.xla_flags + f" --xla_force_host_platform_device_count={n_dev}").strip())
             if not pairs:
                 continue

@@ -23,15 +23,26 @@ def _problem(robot: str, controller: str, n_steps: int, remat=None, sign_eps=Non
 LAYOUTS = ("vmap", "sharded")
 
 
+def sharded_chunk(batch: int, n_devices: int, chunk: int):
+    """Rollouts per ``lax.map`` chunk of the sharded layout (``chunk`` clamped to the rollouts per
+    device), or None where ``batch`` does not split into ``n_devices`` × whole chunks."""
+    per_device = batch // n_devices
+    if per_device < 1 or batch % n_devices:
+        return None
+    chunk = min(chunk, per_device)
+    return chunk if per_device % chunk == 0 else None
+
+
 def _layout(spec: dict, pr, batch):
-    """``(run(gains, batch) -> (final state, MSE, diverged), batch)`` of a throughput row.
+    """``(run(gains, batch) -> (final state, MSE, diverged), batch, chunk)`` of a throughput row.
 
     ``vmap``: ``jit`` of ``tuning.problem.rollout_batch`` as the tuner calls it (one CPU device;
-    XLA splits each kernel over its intra-op pool). ``sharded``: the same rollouts the way the
-    Monte-Carlo CLI runs a large batch (``--host-devices auto``: one CPU device per core,
-    ``shard_map`` over the rollouts), each device running its share in ``lax.map`` chunks of
-    ``spec["chunk"]`` rollouts (a chunk's intermediates stay in the core's L2 cache: 1.4x at
-    batch 1024 measured) with the unrolled RK4 (``SimConfig.unroll_rk4``). Same results.
+    XLA splits each kernel over its intra-op pool; chunk None). ``sharded``: the same rollouts
+    the way the Monte-Carlo CLI runs a large batch (``--host-devices auto``: one CPU device per
+    core, ``shard_map`` over the rollouts), each device running its share in ``lax.map`` chunks
+    (:func:`sharded_chunk` of ``spec["chunk"]``; a chunk's intermediates stay in the core's L2
+    cache: 1.4x at batch 1024 measured) with the unrolled RK4 (``SimConfig.unroll_rk4``).
+    Same results.
     """
     import jax
     import jax.numpy as jnp
@@ -43,42 +54,40 @@ def _layout(spec: dict, pr, batch):
     layout = spec.get("layout", "vmap")
     if layout not in LAYOUTS:
         raise ValueError(f"unknown layout {layout!r}; known: {LAYOUTS}")
-    if layout == "vmap":
-        def run(gains, b):
-            tr = P.rollout_batch(pr, gains, b)
-            return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
 
-        return run, batch
+    def summary(tr):
+        return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
+
+    if layout == "vmap":
+        return (lambda gains, b: summary(P.rollout_batch(pr, gains, b))), batch, None
     cfg = pr.scenario.config._replace(unroll_rk4=True)
     pr = pr._replace(scenario=pr.scenario._replace(config=cfg))
     devices = jax.devices()
-    B, chunk = P.batch_size(batch), int(spec.get("chunk", 256))
-    per_device = B // len(devices)
-    if B % len(devices) or per_device % min(chunk, per_device):
-        raise ValueError(f"batch {B} does not split into {len(devices)} devices × chunks of {chunk}")
-    chunk = min(chunk, per_device)
-    # the parameters every rollout shares are constants of the program, not sharded data
-    shared = jax.tree_util.tree_map(lambda a: B > 1 and a.shape[0] == 1, batch.plant_params)
-    const = batch.plant_params
-    per = batch._replace(plant_params=jax.tree_util.tree_map(lambda a, s: jnp.zeros((B,)) if s else a,
-                                                             batch.plant_params, shared))
-
-    def one(gains, b):
-        pp = jax.tree_util.tree_map(lambda a, c, s: c if s else a, b.plant_params, const, shared)
-        tr = P.rollout_batch(pr, gains, b._replace(plant_params=pp))
-        return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
+    B = P.batch_size(batch)
+    chunk = sharded_chunk(B, len(devices), int(spec.get("chunk", 256)))
+    if chunk is None:
+        raise ValueError(f"batch {B} does not split into {len(devices)} devices × chunks of {spec.get('chunk', 256)}")
+    # the parameters every rollout shares are constants of the program, not sharded data:
+    # a (B,) placeholder travels through shard_map in their place
+    shared, const = P.shared_mask(batch), batch.plant_params
+    per = batch._replace(plant_params=jax.tree_util.tree_map(lambda a, s: jnp.zeros((B,)) if s else a, const, shared))
 
     def local(gains, b):
         n = b.state0.shape[0]
         cb = jax.tree_util.tree_map(lambda a: a.reshape((n // chunk, chunk) + a.shape[1:]), b)
-        out = jax.lax.map(lambda x: one(gains, x), cb)
+
+        def one(x):
+            pp = jax.tree_util.tree_map(lambda a, c, s: c if s else a, x.plant_params, const, shared)
+            return summary(P.rollout_batch(pr, gains, x._replace(plant_params=pp)))
+
+        out = jax.lax.map(one, cb)
         return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), out)
 
     mesh = Mesh(np.array(devices), ("rollouts",))
     spec_b = PartitionSpec("rollouts")
     # check_vma=False: the scan carries start replicated (from the gains) and become per-device
     run = jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), spec_b), out_specs=spec_b, check_vma=False)
-    return run, jax.device_put(per, NamedSharding(mesh, spec_b))
+    return run, jax.device_put(per, NamedSharding(mesh, spec_b)), chunk
 
 
 def worker_throughput(spec: dict) -> dict:
@@ -117,14 +126,12 @@ def worker_throughput(spec: dict) -> dict:
         watchdog.start()
         pr = _problem(spec["robot"], spec["controller"], n)
         batch = P.make_batch(pr, jax.random.PRNGKey(B), B, SamplerConfig())
-        run, batch = _layout(spec, pr, batch)
+        run, batch, chunk = _layout(spec, pr, batch)
         compiled, info = compile_fn(run, pr.base_gains, batch)
         t = timed(lambda: block(compiled(pr.base_gains, batch)), spec["repeats"], budget_s=spec["budget_s"])
         _, mse, div = compiled(pr.base_gains, batch)
         rows.append(dict(batch=B, n_steps=n, horizon_s=n * DT, layout=spec.get("layout", "vmap"),
-                         devices=len(jax.devices()),
-                         chunk=(min(int(spec.get("chunk", 256)), B // len(jax.devices()))  # as _layout clamps it
-                                if spec.get("layout") == "sharded" else None),
+                         devices=len(jax.devices()), chunk=chunk,
                          **info, **t,
                          steps_per_s=B * n / t["wall_s"], steps_per_cpu_s=B * n / max(t["cpu_s"], 1e-12),
                          diverged_fraction=float(jnp.mean(div)), mean_sq_error=float(jnp.mean(mse))))

@@ -124,6 +124,20 @@ def _two_loop(g, pairs):
     return -q
 
 
+def _armijo(rec: Recorder, x, f, g, d, lo, hi, c1: float, max_trials: int, info: dict):
+    """Backtracking along ``d`` (t = 1, ½, ¼, …; projected): the first point with
+    ``f(P(x + t d)) ≤ f + c1 gᵀ(P(x + t d) − x)``, or None after ``max_trials`` trials."""
+    t = 1.0
+    for _ in range(max_trials):
+        x_new = _clip(x + t * d, lo, hi)
+        f_new = rec.one(x_new)
+        info["line_search_trials"] += 1
+        if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
+            return x_new
+        t *= 0.5
+    return None
+
+
 def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int = 10, c1: float = 1e-4,
              max_step: float = 1.0, max_trials: int = 12, restart_scale: float = 0.3, max_restarts: int = 1000,
              info: Optional[dict] = None) -> None:
@@ -153,32 +167,21 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
             g = np.where(np.isfinite(g), g, 0.0)
             held = ((x <= lo + eps) & (g > 0)) | ((x >= hi - eps) & (g < 0))
             gf = np.where(held, 0.0, g)
-            stuck = not np.any(gf) or not np.isfinite(f)
-            if not stuck:
+            x_new = None  # the accepted point; None: stationary, non-finite or no decrease found
+            if np.any(gf) and np.isfinite(f):
                 d = _two_loop(gf, pairs) if pairs else None
                 if d is not None:
                     d = np.where(held, 0.0, d)
                 if d is None or gf @ d >= 0:
                     pairs = []
                     d = -gf * (sigma / np.max(np.abs(gf)))
-                scale = np.max(np.abs(d))
-                if scale > max_step:
-                    d = d * (max_step / scale)
-                t, accepted = 1.0, False
-                for _ in range(max_trials):
-                    x_new = _clip(x + t * d, lo, hi)
-                    f_new = rec.one(x_new)
-                    info["line_search_trials"] += 1
-                    if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
-                        accepted = True
-                        break
-                    t *= 0.5
-                if not accepted and pairs:
+                d = d * min(1.0, max_step / np.max(np.abs(d)))
+                x_new = _armijo(rec, x, f, g, d, lo, hi, c1, max_trials, info)
+                if x_new is None and pairs:  # retry along the steepest descent
                     pairs = []
                     info["resets"] += 1
                     continue
-                stuck = not accepted
-            if stuck:  # stationary within the trial resolution, or a kink: restart near the incumbent
+            if x_new is None:  # stationary within the trial resolution, or a kink: restart near the incumbent
                 if info["restarts"] >= max_restarts:
                     info["stop"] = ("nonfinite" if not np.isfinite(f) else "stationary" if not np.any(gf)
                                     else "line search failed")
