@@ -190,6 +190,40 @@ def test_constraint_matrices_rate_map_and_forces():
         assert r["fpow"][k] < 0  # friction dissipates
 
 
+def test_projection_matches_generic_newton_projection():
+    """rrc.project (closed-form A, Schur-eliminated passive solve) against the generic
+    constraints.project_position_velocity (forward-mode Jacobian, dense LU) from states pushed
+    off the manifold by ~1e-3: the same two Newton iterates to round-off, actuated (θ1, θ̇1) held,
+    φ and A q̇ at round-off after it; projection=0 leaves the state alone."""
+    from jaxrobot.constraints import project_position_velocity
+
+    p, pd, _ = random_states(32, seed=11)
+    rng = np.random.default_rng(12)
+
+    def onto(p, pd):
+        q = rrc.inverse_kinematics(P, p)
+        return jnp.concatenate([q, jax.jvp(lambda x: rrc.inverse_kinematics(P, x), (p,), (pd,))[1]])
+
+    x = jax.vmap(onto)(p, pd) + jnp.asarray(rng.normal(scale=1e-3, size=(32, 18)))
+
+    def generic(x):
+        q, qd = project_position_velocity(lambda z: rrc.constraint_residual(P, z), x[:9], x[9:],
+                                          held=rrc.ACTUATED, iters=2)
+        return jnp.concatenate([q, qd])
+
+    got = jax.jit(jax.vmap(lambda z: rrc.project(P, z)))(x)
+    ref = jax.jit(jax.vmap(generic))(x)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
+    act = list(rrc.ACTUATED) + [9 + j for j in rrc.ACTUATED]
+    np.testing.assert_array_equal(got[:, act], x[:, act])
+    phi = jax.vmap(lambda z: rrc.constraint_residual(P, z[:9]))(got)
+    A = jax.vmap(lambda z: jax.jacfwd(lambda q: rrc.constraint_residual(P, q))(z[:9]))(got)
+    assert float(jnp.abs(phi).max()) < 1e-10  # two Newton steps from 1e-3 (quadratic): ≈ 1e-11
+    assert float(jnp.abs(jnp.einsum("bij,bj->bi", A, got[:, 9:])).max()) < 1e-13
+    off = jax.vmap(lambda z: rrc.project(P._replace(projection=0.0), z))(x)
+    np.testing.assert_array_equal(off, x)
+
+
 @jax.jit
 def _reduced_residual(prm, p, pd, tau):
     def one(p, pd, tau):

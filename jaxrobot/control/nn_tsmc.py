@@ -213,7 +213,7 @@ def nn_tsmc(
         if use_network:
             net = rbf.RBF(c=gains.centres, b=gains.widths, W=state.W)
             phi = rbf.features(net, _net_input(gains, obs, inputs))
-            f_hat = state.W.T @ phi
+            f_hat = rbf.output(state.W, phi)
         else:
             f_hat = jnp.zeros_like(e)
         v = obs.ref.ydd - (gam / r) * sig_pow(ed, 2.0 - r) - state.k_hat * sign(s, sign_eps)

@@ -35,13 +35,26 @@ class RBF(NamedTuple):
 
 def features(net: RBF, x: Array) -> Array:
     """Hidden-layer activations ``φ(x)``, (n_c,), for one input ``x`` (n_in,)."""
-    d2 = jnp.sum((x[None, :] - net.c) ** 2, axis=-1)
-    return jnp.exp(-d2 / (2.0 * net.b**2))
+    # Σ_k (x_k − c_jk)² as n_in elementwise passes over (n_c,) columns: the same numbers as
+    # jnp.sum((x − c)², axis=-1), without a (batch, n_c, n_in) temporary reduced over its short
+    # minor axis under vmap (6.4× faster for the 3-RRC's 125 × 6 network at batch 1024; the
+    # expansion |x|² − 2 c·x + |c|² would be faster still but cancels where x ≈ c_j).
+    d2 = sum((x[k] - net.c[:, k]) ** 2 for k in range(net.c.shape[1]))
+    return jnp.exp(d2 * (-0.5 / net.b**2))
+
+
+def output(W: Array, phi: Array) -> Array:
+    """``Wᵀ φ``, (n_out,), for weights ``W`` (n_c, n_out) and activations ``φ`` (n_c,).
+
+    A product and a sum over the centres rather than ``W.T @ φ``, which ``vmap`` turns into
+    a batched matrix-vector product of tiny dimensions (2× slower on XLA:CPU at batch 1024).
+    """
+    return jnp.sum(W * phi[:, None], axis=0)
 
 
 def apply(net: RBF, x: Array) -> Array:
     """Network output ``Wᵀ φ(x)``, (n_out,)."""
-    return net.W.T @ features(net, x)
+    return output(net.W, features(net, x))
 
 
 def grid_centres(lo: Sequence[float], hi: Sequence[float], counts: Sequence[int]) -> np.ndarray:

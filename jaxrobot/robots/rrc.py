@@ -59,7 +59,7 @@ import numpy as np
 from jaxrobot import results
 from jaxrobot import scenarios as sc
 from jaxrobot import linalg
-from jaxrobot.constraints import baumgarte_rhs, project_position_velocity, udwadia_kalaba_entries
+from jaxrobot.constraints import baumgarte_rhs, udwadia_kalaba_entries
 from jaxrobot.control import nn_tsmc as nn_tsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
@@ -257,10 +257,34 @@ def constraint_matrices(params: Params, q: Array, qd: Array) -> tuple[Array, Arr
 
 
 def _passive_factor(params: Params, q: Array):
-    """A (rows of entries) and the pivoted LU of its passive columns ``A_p`` (6, 6)."""
+    """A (rows of entries) and ``solve(r) = A_p⁻¹ r`` on its passive columns (6 entries in and out).
+
+    In closed form, not a 6×6 LU: limb i's rows read ``d_i x_θ2,i + P_i x_p = r_i`` with
+    ``d_i = L2 (sin θ_i12, −cos θ_i12)`` and ``P_i = (a_iᵀ; b_iᵀ)``. ``n_i = (cos θ_i12, sin θ_i12)``
+    is orthogonal to ``d_i``, so ``N x_p = (n_i · r_i)_i`` with ``N_i = cos θ_i12 a_i + sin θ_i12 b_i``
+    (the unit driven links, whose determinant :func:`health` checks) and
+    ``x_θ2,i = d_i · (r_i − P_i x_p) / L2²``: one pivoted 3×3 LU with two nonzeros per row.
+    """
     A, _ = _constraint_entries(params, q, None)
-    A_p = tuple(tuple(row[j] for j in PASSIVE) for row in A)
-    return A, linalg.lu_entries(A_p)
+    theta1, theta2, _ = _split(q)
+    t12 = theta1 + theta2
+    c12, s12 = jnp.cos(t12), jnp.sin(t12)
+    inv_L2 = 1.0 / params.L2
+    N = tuple(tuple(linalg.add(linalg.mul(c12[i], _P6[2 * i][j]), linalg.mul(s12[i], _P6[2 * i + 1][j]))
+                    for j in range(3)) for i in range(3))
+    factor = linalg.lu_entries(N)
+
+    def solve(r):
+        w = [linalg.add(linalg.mul(c12[i], r[2 * i]), linalg.mul(s12[i], r[2 * i + 1])) for i in range(3)]
+        z = linalg.lu_solve_entries(factor, w)
+        y = []
+        for i in range(3):
+            ra = linalg.sub(r[2 * i], linalg.dot(_P6[2 * i], z))
+            rb = linalg.sub(r[2 * i + 1], linalg.dot(_P6[2 * i + 1], z))
+            y.append(linalg.mul(linalg.sub(linalg.mul(s12[i], ra), linalg.mul(c12[i], rb)), inv_L2))
+        return tuple(y) + tuple(z)
+
+    return A, solve
 
 
 def _scatter(act: tuple, pas: tuple) -> tuple:
@@ -273,11 +297,11 @@ def _scatter(act: tuple, pas: tuple) -> tuple:
     return tuple(out)
 
 
-def _rate_map_entries(A, factor) -> tuple:
+def _rate_map_entries(A, solve_p) -> tuple:
     """Columns of T (3 × 9 entries): ``T e_k`` has 1 at actuated k and ``−A_p⁻¹ A e_act_k`` on the passive."""
     cols = []
     for k, j in enumerate(ACTUATED):
-        x = linalg.lu_solve_entries(factor, [linalg.mul(-1.0, row[j]) for row in A])
+        x = solve_p([linalg.mul(-1.0, row[j]) for row in A])
         cols.append(_scatter(tuple(1.0 if i == k else 0.0 for i in range(3)), x))
     return tuple(cols)
 
@@ -289,18 +313,18 @@ def _columns_matrix(cols, dtype) -> Array:
 
 def _passive_solve(params: Params, q: Array, qd: Array):
     """T (9, 3) and Ṫ θ̇1 (9,) from A T = 0 and A Ṫ θ̇1 = b."""
-    A, factor = _passive_factor(params, q)
+    A, solve_p = _passive_factor(params, q)
     _, b = _constraint_entries(params, q, qd)
     dtype = jnp.result_type(q, params.L1)
-    T = _columns_matrix(_rate_map_entries(A, factor), dtype)
-    Tdot_qd = linalg.assemble(_scatter((0.0, 0.0, 0.0), linalg.lu_solve_entries(factor, b)), dtype=dtype)
+    T = _columns_matrix(_rate_map_entries(A, solve_p), dtype)
+    Tdot_qd = linalg.assemble(_scatter((0.0, 0.0, 0.0), solve_p(b)), dtype=dtype)
     return T, Tdot_qd
 
 
 def passive_rate_map(params: Params, q: Array) -> Array:
     """T (9, 3) with ``q̇ = T θ̇1`` on the constraint manifold."""
-    A, factor = _passive_factor(params, q)
-    return _columns_matrix(_rate_map_entries(A, factor), jnp.result_type(q, params.L1))
+    A, solve_p = _passive_factor(params, q)
+    return _columns_matrix(_rate_map_entries(A, solve_p), jnp.result_type(q, params.L1))
 
 
 # ---------------------------------------------------------------------------
@@ -422,14 +446,14 @@ def reduced_model(params: Params, theta1: Array, theta1d: Array) -> ControlModel
     p = forward_kinematics(params, theta1)
     _, theta2 = _elbow_angles(params, p)
     q = _assemble(theta1, theta2, p)
-    A, factor = _passive_factor(params, q)  # one LU of A_p for T and Ṫ θ̇1
-    T = _rate_map_entries(A, factor)  # 3 columns of 9 entries
+    A, solve_p = _passive_factor(params, q)  # one factorisation of A_p for T and Ṫ θ̇1
+    T = _rate_map_entries(A, solve_p)  # 3 columns of 9 entries
     w = linalg.entries(theta1d)
     qd_e = tuple(linalg.dot([T[k][j] for k in range(3)], w) for j in range(9))
     dtype = jnp.result_type(q, params.L1)
     qd = linalg.assemble(qd_e, dtype=dtype)
     _, b = _constraint_entries(params, q, qd)
-    Tdot_qd = _scatter((0.0, 0.0, 0.0), linalg.lu_solve_entries(factor, b))
+    Tdot_qd = _scatter((0.0, 0.0, 0.0), solve_p(b))
     M, Qp = _unconstrained_entries(params, q, qd, jnp.zeros_like(theta1))
     rhs = linalg.matvec_entries(M, Tdot_qd)
     rhs = [linalg.sub(linalg.sub(r, qp), c) for r, qp, c in zip(rhs, linalg.entries(Qp), linalg.entries(friction_force(params, q, qd)))]
@@ -563,10 +587,26 @@ def init_state(params: Params, y: Array, yd: Array) -> Array:
     return jnp.concatenate([q, passive_rate_map(params, q) @ yd])
 
 
-def project(params: Params, state: Array) -> Array:
-    """Newton projection of the passive coordinates/rates onto φ = 0, A q̇ = 0 (θ1, θ̇1 held)."""
+def project(params: Params, state: Array, iters: int = 2) -> Array:
+    """Newton projection of the passive coordinates/rates onto φ = 0, A q̇ = 0 (θ1, θ̇1 held).
+
+    ``q_p ← q_p − A_p⁻¹ φ(q)`` (``iters`` static steps), then ``q̇ = T(q) θ̇1``: the iterates of
+    :func:`jaxrobot.constraints.project_position_velocity` (``held=ACTUATED``), with the
+    closed-form ``A`` and passive solve of :func:`_passive_factor` in place of a forward-mode
+    Jacobian and a 6×6 LU (tests/test_rrc.py compares the two).
+    """
     q, qd = state[:9], state[9:]
-    qp, qdp = project_position_velocity(lambda x: constraint_residual(params, x), q, qd, held=ACTUATED, iters=2)
+    dtype = jnp.result_type(q, params.L1)
+    qe = list(linalg.entries(q))
+    for _ in range(iters):
+        qq = linalg.assemble(qe, dtype=dtype)
+        _, solve_p = _passive_factor(params, qq)
+        for j, v in zip(PASSIVE, solve_p(linalg.entries(constraint_residual(params, qq)))):
+            qe[j] = linalg.sub(qe[j], v)
+    qp = linalg.assemble(qe, dtype=dtype)
+    T = _rate_map_entries(*_passive_factor(params, qp))  # 3 columns of 9 entries
+    w = [qd[j] for j in ACTUATED]
+    qdp = linalg.assemble(tuple(linalg.dot([T[k][j] for k in range(3)], w) for j in range(9)), dtype=dtype)
     return state + params.projection * (jnp.concatenate([qp, qdp]) - state)
 
 
