@@ -149,9 +149,9 @@ def _assemble(theta1: Array, theta2: Array, p: Array) -> Array:
 
 def plane_coordinates(p: Array) -> Array:
     """ρ_i = (a_i·(p − E_i), b_i·(p − E_i)), (3, 2) for p (3,)."""
-    ra = p[jnp.asarray(A_IDX)] - _c(_EA, p)
-    rb = p[jnp.asarray(B_IDX)] - _c(_EB, p)
-    return jnp.stack([ra, rb], axis=1)
+    # a_i, b_i are unit axes: static picks of p's entries (not a gather, which vmap keeps as one)
+    vals = [p[idx[i]] - e[i] for i in range(3) for idx, e in ((A_IDX, _EA), (B_IDX, _EB))]
+    return linalg.assemble(vals, (3, 2), dtype=jnp.result_type(p))
 
 
 def _arm_end(params: Params, theta1: Array, theta2: Array) -> Array:
@@ -180,19 +180,31 @@ def inverse_kinematics(params: Params, p: Array) -> Array:
     return _assemble(theta1, theta2, p)
 
 
+def _fk_system(L1, L2, c1, s1, p: tuple) -> tuple:
+    """Entries of the FK residual ``F_i = |d_i|² − L2²`` (3) and its Jacobian ∂F/∂p (3 rows of 3,
+    two nonzeros each: ``2 (d_i0 a_i + d_i1 b_i)`` with a_i, b_i unit axes), where
+    ``d_i = ρ_i(p) − L1 (cos θ_i1, sin θ_i1)`` and ``p`` is 3 entries."""
+    F, J = [], []
+    for i in range(3):
+        d0 = p[A_IDX[i]] - _EA[i] - L1 * c1[i]
+        d1 = p[B_IDX[i]] - _EB[i] - L1 * s1[i]
+        F.append(d0 * d0 + d1 * d1 - L2 * L2)
+        row = [0.0, 0.0, 0.0]
+        row[A_IDX[i]], row[B_IDX[i]] = 2.0 * d0, 2.0 * d1
+        J.append(tuple(row))
+    return tuple(F), tuple(J)
+
+
 def _fk_residual(params: Params, theta1: Array, p: Array) -> Array:
     """|ρ_i(p) − elbow_i|² − L2² (3,): the platform lies on three cylinders about u_i."""
-    elbow = params.L1 * jnp.stack([jnp.cos(theta1), jnp.sin(theta1)], axis=1)
-    d = plane_coordinates(p) - elbow
-    return jnp.sum(d * d, axis=1) - params.L2**2
+    F, _ = _fk_system(params.L1, params.L2, jnp.cos(theta1), jnp.sin(theta1), linalg.entries(p))
+    return linalg.assemble(F, dtype=jnp.result_type(p, theta1, params.L1))
 
 
 def _fk_jacobian(params: Params, theta1: Array, p: Array) -> Array:
     """∂/∂p of :func:`_fk_residual`, (3, 3): row i = 2 (link-2 vector of limb i in 3-D)."""
-    elbow = params.L1 * jnp.stack([jnp.cos(theta1), jnp.sin(theta1)], axis=1)
-    d = plane_coordinates(p) - elbow
-    P = _c(_P6, p).reshape(3, 2, 3)
-    return 2.0 * jnp.einsum("ik,ikj->ij", d, P)
+    _, J = _fk_system(params.L1, params.L2, jnp.cos(theta1), jnp.sin(theta1), linalg.entries(p))
+    return linalg.assemble_matrix(J, dtype=jnp.result_type(p, theta1, params.L1))
 
 
 def forward_kinematics(params: Params, theta1: Array, iters: int = 6, p0: Array | None = None) -> Array:
@@ -202,23 +214,40 @@ def forward_kinematics(params: Params, theta1: Array, iters: int = 6, p0: Array 
     round-off over the whole workspace, 6 leave a margin (see :func:`check_forward_kinematics`).
     The gradient is the implicit one, ``dp = −J⁻¹ ∂F/∂θ1 dθ1``: the loop runs
     on stop-gradient values and one final Newton step carries the derivative.
+    Each step works on entries (:func:`_fk_system`: the Jacobian's structural zeros are
+    dropped, cos/sin θ1 computed once outside the loop).
     """
     th = jax.lax.stop_gradient(theta1)
     prm = jax.lax.stop_gradient(params)
-    p = jnp.zeros((3,), jnp.result_type(theta1)) if p0 is None else jnp.asarray(p0)
+    dtype = jnp.result_type(theta1, params.L1)
+    p = jnp.zeros((3,), dtype) if p0 is None else jnp.asarray(p0, dtype)
+    c1, s1 = jnp.cos(th), jnp.sin(th)
 
     def newton(_, p):
-        return p - linalg.solve(_fk_jacobian(prm, th, p), _fk_residual(prm, th, p))
+        pe = linalg.entries(p)
+        F, J = _fk_system(prm.L1, prm.L2, c1, s1, pe)
+        dp = linalg.solve_entries(J, F)
+        return linalg.assemble([pe[j] - dp[j] for j in range(3)], dtype=dtype)
 
     p = jax.lax.stop_gradient(jax.lax.fori_loop(0, iters, newton, p))
-    J = jax.lax.stop_gradient(_fk_jacobian(prm, th, p))
-    return p - linalg.solve(J, _fk_residual(params, theta1, p))
+    pe = linalg.entries(p)
+    _, J = _fk_system(prm.L1, prm.L2, c1, s1, pe)
+    F, _ = _fk_system(params.L1, params.L2, jnp.cos(theta1), jnp.sin(theta1), pe)
+    dp = linalg.solve_entries(J, F)
+    return linalg.assemble([pe[j] - dp[j] for j in range(3)], dtype=dtype)
 
 
 def constraint_residual(params: Params, q: Array) -> Array:
     """φ(q) = ρ_i(p) − e_i(θ_i1, θ_i2), stacked (6,) [m]."""
     theta1, theta2, p = _split(q)
-    return (plane_coordinates(p) - _arm_end(params, theta1, theta2)).reshape(6)
+    t12 = theta1 + theta2
+    c1, s1, c12, s12 = jnp.cos(theta1), jnp.sin(theta1), jnp.cos(t12), jnp.sin(t12)
+    L1, L2 = params.L1, params.L2
+    vals = []
+    for i in range(3):  # entries: a_i, b_i are unit axes (no gather, no (3, 2) temporaries)
+        vals.append(p[A_IDX[i]] - _EA[i] - (L1 * c1[i] + L2 * c12[i]))
+        vals.append(p[B_IDX[i]] - _EB[i] - (L1 * s1[i] + L2 * s12[i]))
+    return linalg.assemble(vals, dtype=jnp.result_type(q, L1))
 
 
 def _constraint_entries(params: Params, q: Array, qd: Array | None):
