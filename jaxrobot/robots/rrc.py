@@ -396,19 +396,22 @@ def _unconstrained_entries(params: Params, q: Array, qd: Array, tau: Array):
     theta1, theta2, _ = _split(q)
     w1, w2, _ = _split(qd)
     _, _, _, h = _arm_terms(params, theta2)
-    dtype = jnp.result_type(q)
+    dtype = jnp.result_type(q, qd, tau, params.g)
     M = _mass_entries(params, theta2)
     t12 = theta1 + theta2
-    gam = -params.g * jnp.stack([_c(_AZ, q), _c(_BZ, q)], axis=1)  # (3, 2) in-plane gravity
+    s1, c1, s12, c12 = jnp.sin(theta1), jnp.cos(theta1), jnp.sin(t12), jnp.cos(t12)
     lc1, lc2 = 0.5 * params.L1, 0.5 * params.L2
-    d1 = jnp.stack([-jnp.sin(theta1), jnp.cos(theta1)], axis=1)
-    d12 = jnp.stack([-jnp.sin(t12), jnp.cos(t12)], axis=1)
-    g2 = params.m2 * lc2 * jnp.sum(gam * d12, axis=1)
-    g1 = (params.m1 * lc1 + params.m2 * params.L1) * jnp.sum(gam * d1, axis=1) + g2
-    Q1 = tau + h * (2 * w1 * w2 + w2**2) + g1
-    Q2 = -h * w1**2 + g2
-    Qp = jnp.zeros((3,), dtype).at[2].set(-params.mp * params.g)
-    return M, jnp.concatenate([jnp.stack([Q1, Q2], axis=1).reshape(6), Qp])
+    k1, k2 = -params.g * (params.m1 * lc1 + params.m2 * params.L1), -params.g * params.m2 * lc2
+    Q = []
+    for i in range(3):
+        # in-plane gravity −g (a_i·e_z, b_i·e_z) against ∂(com)/∂θ: (−sin, cos) of θ_i1 and θ_i12;
+        # a_i·e_z, b_i·e_z are 0 or 1 (Python numbers: the zero terms are dropped at trace time)
+        g2 = linalg.mul(k2, linalg.add(linalg.mul(-_AZ[i], s12[i]), linalg.mul(_BZ[i], c12[i])))
+        g1 = linalg.add(linalg.mul(k1, linalg.add(linalg.mul(-_AZ[i], s1[i]), linalg.mul(_BZ[i], c1[i]))), g2)
+        Q.append(tau[i] + h[i] * (2 * w1[i] * w2[i] + w2[i] ** 2) + g1)
+        Q.append(-h[i] * w1[i] ** 2 + g2)
+    Q += [0.0, 0.0, -params.mp * params.g]
+    return M, linalg.assemble(Q, dtype=dtype)
 
 
 def friction_force(params: Params, q: Array, qd: Array) -> Array:
@@ -419,10 +422,11 @@ def friction_force(params: Params, q: Array, qd: Array) -> Array:
     """
     w1, w2, pd = _split(qd)
     wr = -params.c_r * (w1 + w2)
-    v = pd[jnp.asarray(U_IDX)]
-    fs = -(params.f_c * jnp.tanh(v / params.v_s) + params.f_v * v)
-    Cp = jnp.zeros_like(pd).at[jnp.asarray(U_IDX)].set(fs)
-    return jnp.concatenate([jnp.stack([wr, wr], axis=1).reshape(6), Cp])
+    v = [pd[U_IDX[i]] for i in range(3)]
+    Cp = [0.0, 0.0, 0.0]
+    for i in range(3):
+        Cp[U_IDX[i]] = -(params.f_c * jnp.tanh(v[i] / params.v_s) + params.f_v * v[i])
+    return linalg.assemble([wr[i] for i in range(3) for _ in range(2)] + Cp, dtype=jnp.result_type(qd, params.c_r))
 
 
 def potential_energy(params: Params, q: Array) -> Array:
