@@ -154,15 +154,6 @@ def plane_coordinates(p: Array) -> Array:
     return linalg.assemble(vals, (3, 2), dtype=jnp.result_type(p))
 
 
-def _arm_end(params: Params, theta1: Array, theta2: Array) -> Array:
-    """e_i (3, 2)."""
-    t12 = theta1 + theta2
-    return jnp.stack(
-        [params.L1 * jnp.cos(theta1) + params.L2 * jnp.cos(t12), params.L1 * jnp.sin(theta1) + params.L2 * jnp.sin(t12)],
-        axis=1,
-    )
-
-
 def _elbow_angles(params: Params, p: Array):
     """Elbow-branch IK per limb: θ1 (3,), θ2 ∈ (0, π) (3,). Finite gradient even at |cos θ2| = 1."""
     rho = plane_coordinates(p)
