@@ -105,18 +105,21 @@ def test_readme_example_runs_and_prints_right_numbers(capsys):
             f"printed {value!r} is neither a figure of traj nor an entry of the gradient\n{out}")
 
 
+ROBOTS_DOC = README.parent / "docs" / "robots.md"
+
+
 def _own_robot_source():
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
-    assert len(blocks) >= 2, "README has no 'your own robot' example (its second python block)"
-    return blocks[1]
+    blocks = re.findall(r"```python\n(.*?)```", ROBOTS_DOC.read_text(), flags=re.S)
+    assert blocks, "docs/robots.md has no 'your own robot' example (its first python block; the README points to it)"
+    return blocks[0]
 
 
 def test_readme_own_robot_example(capsys):
-    """The second block builds a robot from a description, simulates it and differentiates the final
+    """docs/robots.md's first block (the README's "your own robot" pointer) builds a robot from a description, simulates it and differentiates the final
     height w.r.t. the platform mass: the gradient against central differences of the same compiled
     function, the holding forces against zero acceleration of the plant, and the printed numbers."""
     ns = {}
-    exec(compile(_own_robot_source(), str(README), "exec"), ns)
+    exec(compile(_own_robot_source(), str(ROBOTS_DOC), "exec"), ns)
     out = capsys.readouterr().out
     f = lambda m: float(ns["height_and_grad"](m)[0])
     m, h = float(ns["mass"]), 1e-4
