@@ -46,9 +46,9 @@ def _layout(spec: dict, pr, batch):
     """
     import jax
     import jax.numpy as jnp
-    import numpy as np
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    from jax.sharding import PartitionSpec
 
+    from jaxrobot import montecarlo as mc
     from tuning import problem as P
 
     layout = spec.get("layout", "vmap")
@@ -83,11 +83,11 @@ def _layout(spec: dict, pr, batch):
         out = jax.lax.map(one, cb)
         return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), out)
 
-    mesh = Mesh(np.array(devices), ("rollouts",))
-    spec_b = PartitionSpec("rollouts")
+    mesh = mc.make_mesh(devices)  # the Monte-Carlo runner's mesh and placement
+    spec_b = PartitionSpec(mc.AXIS)
     # check_vma=False: the scan carries start replicated (from the gains) and become per-device
     run = jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(), spec_b), out_specs=spec_b, check_vma=False)
-    return run, jax.device_put(per, NamedSharding(mesh, spec_b)), chunk
+    return run, mc.shard(per, mesh), chunk
 
 
 def worker_throughput(spec: dict) -> dict:

@@ -192,12 +192,6 @@ def _fk_residual(params: Params, theta1: Array, p: Array) -> Array:
     return linalg.assemble(F, dtype=jnp.result_type(p, theta1, params.L1))
 
 
-def _fk_jacobian(params: Params, theta1: Array, p: Array) -> Array:
-    """∂/∂p of :func:`_fk_residual`, (3, 3): row i = 2 (link-2 vector of limb i in 3-D)."""
-    _, J = _fk_system(params.L1, params.L2, jnp.cos(theta1), jnp.sin(theta1), linalg.entries(p))
-    return linalg.assemble_matrix(J, dtype=jnp.result_type(p, theta1, params.L1))
-
-
 def forward_kinematics(params: Params, theta1: Array, iters: int = 6, p0: Array | None = None) -> Array:
     """Platform position p (3,) of actuated angles θ1 (3,): Newton, ``iters`` (static) steps from p0 (home).
 
