@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import time
 from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Sequence
 
@@ -247,6 +248,33 @@ def sample_metrics(study: Study, cfg: MCConfig, gains: Any, sample: Samples) -> 
 
 # --------------------------------------------------------------------------
 # Chunks and devices.
+
+
+def force_host_devices(spec: str, num_processes: int = 1) -> Optional[int]:
+    """Split the CPU into ``spec`` JAX devices ('auto' = cores / processes, 'none', or a count).
+
+    One CPU device runs its vmapped scan on about one core, so a batch split over one
+    device per core (:func:`make_mesh`, ``shard_map``) keeps every core busy. Sets
+    ``XLA_FLAGS --xla_force_host_platform_device_count``: it must run before JAX's
+    backend starts (importing jaxrobot does not start it) and does nothing where
+    XLA_FLAGS already forces a count or ``spec`` is 'none'. Returns the count set, or None.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if spec == "none" or "xla_force_host_platform_device_count" in flags or _backend_started():
+        return None  # (a started backend keeps its devices: leave the environment of child processes alone)
+    n = max(1, (os.cpu_count() or 1) // max(1, num_processes)) if spec == "auto" else int(spec)
+    if n < 1:
+        raise ValueError(f"host devices must be >= 1, 'auto' or 'none', got {spec!r}")
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    return n
+
+
+def _backend_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # a JAX without it: assume not started, as before
+        return False
 
 
 def make_mesh(devices: Optional[Sequence] = None) -> Mesh:

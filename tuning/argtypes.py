@@ -270,6 +270,14 @@ def load_json(path, what: str = "JSON file", required: Sequence[str] = ()) -> di
     return data
 
 
+def host_devices(text: str) -> str:
+    """``--host-devices``: 'auto', 'none' or an integer >= 1 (see :func:`jaxrobot.montecarlo.force_host_devices`)."""
+    if text in ("auto", "none"):
+        return text
+    positive_int(text)
+    return text
+
+
 class UsageError(ValueError):
     """A command line that parsed but makes no sense as a whole (checked after parsing, before any
     compilation or write): e.g. a horizon that is not a whole number of control periods."""

@@ -185,13 +185,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder (default results/tuning/<robot>-<controller>)")
     g.add_argument("--checkpoint-every", type=at.positive_int, default=5, help="iterations; default %(default)s")
     g.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz (same configuration)")
+    g.add_argument("--host-devices", type=at.host_devices, default="auto",
+                   help="CPU devices to split the CPU into, the batch's rollouts split over them (one per core: "
+                        "a small batch's gradient otherwise runs on one core): 'auto' = one per core, the most "
+                        "that divide --batch; 'none' = leave XLA_FLAGS alone; or a number that divides --batch. "
+                        "Same loss and gradient to round-off; default %(default)s")
     g.add_argument("--cache-dir", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxrobot", "xla"),
                    help="persistent XLA compilation cache (a resumed or repeated run skips compiling); '' disables")
     return p
 
 
 # Options that describe HOW a run is carried out, not WHAT it computes (kept out of config.json).
-_NOT_CONFIG = ("config", "resume", "show_variables", "cache_dir", "out")
+_NOT_CONFIG = ("config", "resume", "show_variables", "cache_dir", "out", "host_devices")
 
 
 def _apply_config(parser: argparse.ArgumentParser, argv) -> argparse.Namespace:
@@ -377,7 +382,9 @@ def make_batches(setup: Setup, seed: int, batch: int, eval_batch: int):
 def main(argv=None) -> int:
     parser = build_parser()
     args = _apply_config(parser, argv)
+    from jaxrobot import montecarlo as mc
 
+    mc.force_host_devices(args.host_devices)  # before JAX's backend starts
     import jax
 
     if not args.float32:
@@ -395,6 +402,11 @@ def main(argv=None) -> int:
     if args.show_variables:
         print(show_variables(setup.train_problem))
         return 0
+    try:
+        mesh = batch_mesh(args.host_devices, args.batch)
+        eval_mesh = batch_mesh(args.host_devices, args.eval_batch)
+    except at.UsageError as err:
+        parser.error(str(err))
     spec, weights, cfg, tunable = setup.spec, setup.weights, setup.cfg, setup.tunable
     train_problem, eval_problem = setup.train_problem, setup.eval_problem
     sampler, ood_sampler, sign_eps = setup.sampler, setup.ood_sampler, setup.sign_eps
@@ -410,8 +422,8 @@ def main(argv=None) -> int:
 
     os.makedirs(out, exist_ok=True)
     report.write_json(os.path.join(out, "config.json"), dict(config, _written_by="python -m tuning"))
-    print(f"tuning {args.controller} on {args.robot}: {', '.join(tunable)}; batch {args.batch}, "
-          f"{args.iterations} iterations, drives "
+    print(f"tuning {args.controller} on {args.robot}: {', '.join(tunable)}; batch {args.batch} on "
+          f"{1 if mesh is None else mesh.size} device(s), {args.iterations} iterations, drives "
           f"{'ideal' if train_problem.scenario.config.actuator is None else train_problem.scenario.config.actuator}",
           flush=True)
 
@@ -420,27 +432,38 @@ def main(argv=None) -> int:
 
     print("evaluating the hand-tuned gains on the held-out sets ...", flush=True)
     # one compiled rollout per held-out set, shared by the before and after evaluations
-    rollers = {k: jax.jit(functools.partial(P.rollout_batch, pr)) for k, (pr, _) in heldout.items()}
+    rollers = {k: jax.jit(P.over_batch(functools.partial(P.rollout_batch, pr), eval_mesh))
+               for k, (pr, _) in heldout.items()}
+    heldout = {k: (pr, P.place(b, eval_mesh)) for k, (pr, b) in heldout.items()}
     before = {k: rollers[k](pr.base_gains, b) for k, (pr, b) in heldout.items()}
+    phases = dict(heldout_before_s=_elapsed(t_start, before))
 
     # Measured cost of one forward rollout of the training batch (compiled, warm).
-    # compiled as the tuner's update is (trainer.compiler_options), so the reported ratio is like for like
-    fwd = jax.jit(lambda g, b: P.rollout_batch(train_problem, g, b).u, compiler_options=trainer.compiler_options())
-    fwd(train_problem.base_gains, train_batch).block_until_ready()
+    # compiled as the tuner's update is (trainer.compiler_options) and split over the same devices,
+    # so the reported ratio compares like with like
+    fwd = jax.jit(P.over_batch(lambda g, b: P.rollout_batch(train_problem, g, b).u, mesh),
+                  compiler_options=trainer.compiler_options())
+    placed = P.place(train_batch, mesh)
+    fwd(train_problem.base_gains, placed).block_until_ready()
     times = []
     for _ in range(FORWARD_REPEATS):  # a median: one timed call varied by ±30 % between runs (measured)
         ts = time.perf_counter()
-        fwd(train_problem.base_gains, train_batch).block_until_ready()
+        fwd(train_problem.base_gains, placed).block_until_ready()
         times.append(time.perf_counter() - ts)
     forward_s = float(np.median(times))
+    phases["forward_timing_s"] = time.perf_counter() - t_start - sum(phases.values())
 
+    t_train = time.perf_counter()
     gains, state, info = trainer.train(
         train_problem, tunable, train_batch, weights, cfg,
-        checkpoint_path=ckpt, resume=args.resume, run_description=description)
+        checkpoint_path=ckpt, resume=args.resume, run_description=description, mesh=mesh)
     iteration_s = (info["wall_time_s"] - (info["first_iteration_s"] or 0.0)) / max(len(state.history) - 1, 1)
 
     print("evaluating the tuned gains on the held-out sets ...", flush=True)
+    phases["training_s"] = time.perf_counter() - t_train  # with the loss-term normalisation's rollout
+    t_after = time.perf_counter()
     after = {k: rollers[k](gains, b) for k, (pr, b) in heldout.items()}
+    phases["heldout_after_s"] = _elapsed(t_after, after)
 
     act = eval_problem.scenario.config.actuator
     limit = spec.limits() if act is not None else np.full(n, np.inf)
@@ -449,6 +472,7 @@ def main(argv=None) -> int:
                        after=heldout_figures(after[k], limit, budget, report)) for k in heldout}
     margins = transforms.bound_margins(gains, train_problem.base_gains, train_problem.constraints)
     total_s = time.perf_counter() - t_start
+    phases["figures_s"] = total_s - sum(phases.values())  # held-out statistics (figures are drawn after)
     ratio = iteration_s / forward_s if forward_s > 0 else None
     report.write_json(os.path.join(out, "tuned_gains.json"), dict(
         robot=args.robot, controller=args.controller, gains=transforms.gains_to_json(gains),
@@ -478,7 +502,8 @@ def main(argv=None) -> int:
         loss_history=state.history,
         wall_time_s=total_s,
         timing=dict(forward_rollout_batch_s=forward_s, iteration_s=iteration_s,
-                    first_iteration_s=info["first_iteration_s"]),
+                    first_iteration_s=info["first_iteration_s"], devices=1 if mesh is None else mesh.size,
+                    phases_s=phases),
     )
     if args.robot == "ups_pu":
         metrics["seed_claims"] = seed_claims(figures)
@@ -497,6 +522,42 @@ def main(argv=None) -> int:
               f"{b['n_diverged']} -> {a['n_diverged']} of {a['n']}")
     print(f"one iteration = {ratio:.2f} × a forward rollout of the batch; {total_s:.0f} s; wrote {out}/")
     return 0
+
+
+def device_count(spec: str, size: int, available: int) -> int:
+    """How many of ``available`` devices a batch of ``size`` rollouts is split over.
+
+    'auto' / 'none': the most that divide ``size``; a number: that many, which must divide it and
+    be available (:class:`tuning.argtypes.UsageError` otherwise)."""
+    if spec in ("auto", "none"):
+        return max(k for k in range(1, available + 1) if size % k == 0)
+    n = int(spec)
+    if n > available:
+        raise at.UsageError(f"argument --host-devices: {n} devices asked for, JAX has {available} "
+                            f"(XLA_FLAGS set before this run fixes the count)")
+    if size % n:
+        raise at.UsageError(f"argument --host-devices: {n} devices do not divide a batch of {size} "
+                            f"rollouts (--batch and --eval-batch must be multiples of it)")
+    return n
+
+
+def batch_mesh(spec: str, size: int):
+    """The 1-D mesh of :func:`device_count` of JAX's devices (None: one device)."""
+    import jax
+
+    from jaxrobot import montecarlo as mc
+
+    devices = jax.devices()
+    n = device_count(spec, size, len(devices))
+    return None if n == 1 else mc.make_mesh(devices[:n])
+
+
+def _elapsed(t0: float, tree) -> float:
+    """Seconds since ``t0`` once ``tree``'s arrays are computed."""
+    import jax
+
+    jax.block_until_ready(tree)
+    return time.perf_counter() - t0
 
 
 def _json_safe(x):

@@ -11,7 +11,9 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxrobot import montecarlo as mc
 from jaxrobot import robots
 from jaxrobot import scenarios as sc
 from jaxrobot.control import registry
@@ -124,6 +126,43 @@ def take(batch: Batch, idx) -> Batch:
     pp = jax.tree_util.tree_map(lambda a, s: a if s else a[idx], batch.plant_params, shared_mask(batch))
     rest = jax.tree_util.tree_map(lambda a: a[idx], batch._replace(plant_params=()))
     return rest._replace(plant_params=pp)
+
+
+def batch_specs(batch: Batch):
+    """``shard_map`` specs of ``batch``: rollouts split over the mesh axis, shared (1, ...) leaves replicated."""
+    split, whole = PartitionSpec(mc.AXIS), PartitionSpec()
+    rest = jax.tree_util.tree_map(lambda _: split, batch._replace(plant_params=()))
+    return rest._replace(plant_params=jax.tree_util.tree_map(lambda s: whole if s else split, shared_mask(batch)))
+
+
+def over_batch(fn: Callable, mesh: Optional[Mesh]) -> Callable:
+    """``fn(x, batch) -> pytree with leading axis B`` run with the batch's rollouts split over
+    ``mesh`` (``shard_map``; ``x`` replicated, the outputs come back split the same way, so
+    whatever reduces them afterwards sees the whole batch). ``mesh`` None or of one device:
+    ``fn`` itself. Rollouts are independent, so the value (and its gradient: the transpose of
+    a replicated input sums the per-device cotangents) is the single-device one to round-off.
+    """
+    if mesh is None or mesh.size == 1:
+        return fn
+
+    def split(x, batch: Batch):
+        B = batch_size(batch)
+        if B % mesh.size:
+            raise ValueError(f"a batch of {B} rollouts cannot be split over {mesh.size} devices; "
+                             f"use a multiple of {mesh.size} (or one device)")
+        # check_vma=False: the scan carries start replicated (from x) and become per-device varying
+        return jax.shard_map(fn, mesh=mesh, in_specs=(PartitionSpec(), batch_specs(batch)),
+                             out_specs=PartitionSpec(mc.AXIS), check_vma=False)(x, batch)
+
+    return split
+
+
+def place(batch: Batch, mesh: Optional[Mesh]) -> Batch:
+    """``batch`` on ``mesh`` as :func:`over_batch` splits it (so no call re-distributes it)."""
+    if mesh is None or mesh.size == 1:
+        return batch
+    return jax.tree_util.tree_map(lambda a, spec: jax.device_put(a, NamedSharding(mesh, spec)), batch,
+                                  batch_specs(batch))
 
 
 # --------------------------------------------------------------------------

@@ -37,9 +37,10 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.sharding import NamedSharding, PartitionSpec
 
 from tuning import objective, transforms
-from tuning.problem import Batch, Problem, rollout_batch
+from tuning.problem import Batch, Problem, over_batch, place, rollout_batch
 
 Array = Any
 
@@ -131,17 +132,27 @@ def _terms(problem: Problem, traj) -> dict:
                                 getattr(problem, "f_scale", 1.0))
 
 
-def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig) -> Callable:
-    """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable."""
+def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig, mesh=None) -> Callable:
+    """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable.
+
+    ``mesh`` (a 1-D :func:`jaxrobot.montecarlo.make_mesh`): the rollouts and their loss terms
+    run split over its devices (:func:`tuning.problem.over_batch`); the risk, a CVaR included,
+    is taken over the whole batch. On CPU, one device per core: the reverse pass of a small
+    batch otherwise runs on one core (docs/results/performance.md §8)."""
     if cfg.grad_mode == "forward" and problem.scenario.config.remat is not None:
         # forward sensitivities keep no tape: checkpointing only adds work (measured 5x at 1 s)
         problem = problem._replace(scenario=problem.scenario._replace(
             config=problem.scenario.config._replace(remat=None)))
 
-    def loss(theta, batch: Batch, norms):
+    def per_rollout(theta, batch: Batch):
         gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
         trajs = rollout_batch(problem, gains, batch)
-        terms = jax.vmap(lambda tr: _terms(problem, tr))(trajs)
+        return jax.vmap(lambda tr: _terms(problem, tr))(trajs)
+
+    per_rollout = over_batch(per_rollout, mesh)
+
+    def loss(theta, batch: Batch, norms):
+        terms = per_rollout(theta, batch)
         losses = jax.vmap(lambda t: objective.combine(t, weights, norms))(terms)
         return objective.risk(losses, cfg.risk, cfg.alpha), terms
 
@@ -273,6 +284,7 @@ def train(
     run_description: Optional[dict] = None,
     progress: bool = True,
     stop_after: Optional[int] = None,
+    mesh=None,
 ) -> tuple[Any, TrainState, dict]:
     """Tune ``tunable`` gains of ``problem`` on ``train_batch``.
 
@@ -281,10 +293,16 @@ def train(
     is never what the run hands back). ``resume`` continues from
     ``checkpoint_path`` (which must exist and match ``run_description``).
     ``stop_after`` ends the loop early after that many iterations (used to test
-    interruption; the checkpoint is written as at any other stop).
-    """
+    interruption; the checkpoint is written as at any other stop). ``mesh``: split the batch's
+    rollouts over its devices (:func:`make_loss`; the batch size must be a multiple of its size).
+    Value and gradient are the single-device ones to round-off, so a checkpoint resumes on any
+    mesh; Adam's normalised step can grow round-off in a near-zero gradient component (the 3-RRC
+    main job's 30 losses on 1 and 2 devices agree to 9e-7 relative)."""
     check_train_config(cfg)
     objective.check_weights(weights)
+    B = int(train_batch.state0.shape[0])
+    if mesh is not None and B % mesh.size:
+        raise ValueError(f"a training batch of {B} rollouts cannot be split over {mesh.size} devices")
     theta0 = transforms.init_params(problem.base_gains, tunable, problem.constraints)
     opt = make_optimizer(cfg)
     run_id = _run_id(tunable, weights, cfg, run_description)
@@ -297,7 +315,8 @@ def train(
     else:
         norms = term_norms(problem, weights, train_batch, theta0) if cfg.normalise else {k: 1.0 for k in objective.TERMS}
 
-    loss = make_loss(problem, weights, cfg)
+    loss = make_loss(problem, weights, cfg, mesh)
+    train_batch = place(train_batch, mesh)
 
     @functools.partial(jax.jit, compiler_options=compiler_options())
     def update(theta, opt_state, batch):
@@ -309,6 +328,12 @@ def train(
         theta = transforms.project(optax.apply_updates(theta, updates), problem.base_gains, problem.constraints)
         return theta, opt_state, value, finite, applied
 
+    if mesh is not None and mesh.size > 1:
+        # replicated on the mesh from the start, as the update returns them: else the second
+        # call sees other input shardings and compiles the update again
+        whole = NamedSharding(mesh, PartitionSpec())
+        state = state._replace(**{k: jax.device_put(getattr(state, k), whole)
+                                  for k in ("theta", "opt_state", "best_theta")})
     t0 = time.perf_counter()
     compile_s = None
     theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied = state
@@ -334,6 +359,10 @@ def train(
                                                         best_value, nonfinite_applied), run_id, norms)
     state = TrainState(theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied)
     gains = transforms.to_gains(best_theta, problem.base_gains, problem.constraints)
+    if mesh is not None and mesh.size > 1:
+        # host values, not arrays replicated on the mesh: a rollout jitted for the starting gains
+        # would compile again for the other input sharding (measured: 36 s for the 3-RRC's)
+        gains = jax.device_get(gains)
     info = dict(norms=norms, run_id=run_id, wall_time_s=time.perf_counter() - t0,
                 first_iteration_s=compile_s, skipped=skipped, nonfinite_applied=nonfinite_applied)
     return gains, state, info

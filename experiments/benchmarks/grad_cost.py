@@ -6,14 +6,17 @@ its ``u`` returned, as ``python -m tuning`` measures it) and ``value_and_grad`` 
 tuning loss (``tuning.trainer.make_loss`` with the CLI's default design variables, loss
 weights, sign smoothing 1e-3 and the robot's drive limits), for each ``--remat`` and for
 XLA:CPU's default compile options and ``tuning.trainer.GRADIENT_COMPILER_OPTIONS``
-(per-executable ``compiler_options``: no XLA_FLAGS needed).
+(per-executable ``compiler_options``: no XLA_FLAGS needed), and for each ``--layouts``:
+``one`` (the batch vmapped on one device) and ``split`` (its rollouts split over one CPU
+device per core, ``tuning.problem.over_batch``, as ``python -m tuning`` runs them by default).
 
     python -m experiments.benchmarks.grad_cost                       # scenario U, batch 8, 1 s
     python -m experiments.benchmarks.grad_cost --robot rrc --controller nn_tsmc --horizon 0.5
     python -m experiments.benchmarks.grad_cost --batch 32 --remat segment
+    python -m experiments.benchmarks.grad_cost --options trainer --layouts one,split
 
 Prints a table (wall-clock minimum and median, process CPU-time minimum, ratios
-gradient / forward under the same options) and writes ``results/grad_cost/metrics.json``.
+gradient / forward under the same options and layout) and writes ``results/grad_cost/metrics.json``.
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ from experiments.common import write_json
 from tuning import argtypes as at
 
 OPTIONS = ("default", "trainer")
+LAYOUTS = ("one", "split")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,6 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
                    default="segment", help="comma list of SimConfig.remat values; default %(default)s")
     p.add_argument("--options", type=at.checked(at.name_list(OPTIONS, allow_empty=False)), default="default,trainer",
                    help="compile options: XLA's default and/or tuning.trainer.GRADIENT_COMPILER_OPTIONS")
+    p.add_argument("--layouts", type=at.checked(at.name_list(LAYOUTS, allow_empty=False)), default="one",
+                   help="comma list: 'one' device, or the batch 'split' over the host devices; default %(default)s")
+    p.add_argument("--host-devices", type=at.host_devices, default="auto",
+                   help="CPU devices for the 'split' layout ('auto' = one per core); default %(default)s")
     p.add_argument("--repeats", type=at.positive_int, default=7, help="interleaved timed rounds; default %(default)s")
     p.add_argument("--float32", action="store_true")
     p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "grad_cost"))
@@ -45,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> dict:
     args = build_parser().parse_args(argv)
+    layouts = [x for x in args.layouts.split(",") if x]
+    from jaxrobot import montecarlo as mc
+
+    if "split" in layouts:
+        mc.force_host_devices(args.host_devices)  # before JAX's backend starts
     import jax
 
     if not args.float32:
@@ -65,27 +78,35 @@ def main(argv=None) -> dict:
     opts = {"default": None, "trainer": dict(trainer.GRADIENT_COMPILER_OPTIONS)}
     chosen = [o for o in args.options.split(",") if o]
     load_before = os.getloadavg()
-    calls = {}  # (what, remat, options) -> (compiled, args)
+    meshes = {"one": None, "split": cli.batch_mesh("auto", args.batch) if "split" in layouts else None}
+    if "split" in layouts and meshes["split"] is None:
+        raise SystemExit(f"--layouts split: one device only (JAX has {len(jax.devices())}; the batch of "
+                         f"{args.batch} must be a multiple of the device count)")
+    devices = {k: 1 if m is None else m.size for k, m in meshes.items()}
+    calls = {}  # (what, remat, options, layout) -> (compiled, args)
     compile_s = {}
     for remat in [r for r in args.remat.split(",") if r]:
         pr = P.named_problem(args.robot, args.controller, sign_eps=1e-3,
                              scenario_kwargs=dict(remat=None if remat == "none" else remat, horizon=args.horizon))
         batch = P.make_batch(pr, jax.random.PRNGKey(0), args.batch, sampler)
         theta = transforms.init_params(pr.base_gains, list(pr.tunable), pr.constraints)
-        loss = trainer.make_loss(pr, weights, trainer.TrainConfig())
-        fwd = lambda g, b, pr=pr: P.rollout_batch(pr, g, b).u
-        vg = lambda th, b, loss=loss: trainer.value_and_grad(loss, "reverse")(th, b, norms)
-        for o in chosen:
-            todo = [("grad", vg, (theta, batch))]
-            if ("forward", o) not in compile_s:  # the forward does not depend on remat
-                todo.insert(0, ("forward", fwd, (pr.base_gains, batch)))
-            for what, fn, a in todo:
-                key = (what, remat if what == "grad" else "-", o)
-                t0 = time.perf_counter()
-                calls[key] = (jax.jit(fn).lower(*a).compile(compiler_options=opts[o]), a)
-                compile_s[key] = time.perf_counter() - t0
-                compile_s.setdefault((what, o), compile_s[key])
-                print(f"compiled {key}: {compile_s[key]:.1f} s", flush=True)
+        for lay in layouts:
+            mesh = meshes[lay]
+            loss = trainer.make_loss(pr, weights, trainer.TrainConfig(), mesh)
+            fwd = P.over_batch(lambda g, b, pr=pr: P.rollout_batch(pr, g, b).u, mesh)
+            vg = lambda th, b, loss=loss: trainer.value_and_grad(loss, "reverse")(th, b, norms)
+            placed = P.place(batch, mesh)
+            for o in chosen:
+                todo = [("grad", vg, (theta, placed))]
+                if ("forward", o, lay) not in compile_s:  # the forward does not depend on remat
+                    todo.insert(0, ("forward", fwd, (pr.base_gains, placed)))
+                for what, fn, a in todo:
+                    key = (what, remat if what == "grad" else "-", o, lay)
+                    t0 = time.perf_counter()
+                    calls[key] = (jax.jit(fn).lower(*a).compile(compiler_options=opts[o]), a)
+                    compile_s[key] = time.perf_counter() - t0
+                    compile_s.setdefault((what, o, lay), compile_s[key])
+                    print(f"compiled {key}: {compile_s[key]:.1f} s", flush=True)
     for c, a in calls.values():
         jax.block_until_ready(c(*a))
     wall = {k: [] for k in calls}
@@ -98,12 +119,13 @@ def main(argv=None) -> dict:
             cpu[k].append(time.process_time() - c0)
         print(f"round {i + 1}/{args.repeats}", flush=True)
     rows = []
-    for (what, remat, o), w in wall.items():
-        rows.append(dict(what=what, remat=remat, options=o, wall_min_s=min(w), wall_median_s=float(np.median(w)),
-                         cpu_min_s=min(cpu[(what, remat, o)]), compile_s=compile_s[(what, remat, o)]))
-    fwd_of = {r["options"]: r for r in rows if r["what"] == "forward"}
+    for (what, remat, o, lay), w in wall.items():
+        key = (what, remat, o, lay)
+        rows.append(dict(what=what, remat=remat, options=o, layout=lay, devices=devices[lay], wall_min_s=min(w),
+                         wall_median_s=float(np.median(w)), cpu_min_s=min(cpu[key]), compile_s=compile_s[key]))
+    fwd_of = {(r["options"], r["layout"]): r for r in rows if r["what"] == "forward"}
     for r in rows:
-        f = fwd_of[r["options"]]
+        f = fwd_of[(r["options"], r["layout"])]
         r["ratio_wall_min"] = r["wall_min_s"] / f["wall_min_s"]
         r["ratio_wall_median"] = r["wall_median_s"] / f["wall_median_s"]
         r["ratio_cpu_min"] = r["cpu_min_s"] / f["cpu_min_s"]
@@ -112,10 +134,11 @@ def main(argv=None) -> dict:
                    load_before=load_before, load_after=os.getloadavg())
     lines = [f"{args.robot}/{args.controller}, batch {args.batch}, {args.horizon:g} s, {metrics['dtype']}; "
              f"load {load_before[0]:.1f} -> {metrics['load_after'][0]:.1f}", "",
-             "| what | remat | options | wall min [s] | wall median [s] | CPU min [s] | ÷ forward (wall min / median / CPU) "
-             "| compile [s] |", "|---|---|---|---:|---:|---:|---:|---:|"]
+             "| what | remat | options | layout (devices) | wall min [s] | wall median [s] | CPU min [s] | "
+             "÷ forward (wall min / median / CPU) | compile [s] |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
-        lines.append(f"| {r['what']} | {r['remat']} | {r['options']} | {r['wall_min_s']:.3g} | {r['wall_median_s']:.3g} | "
+        lines.append(f"| {r['what']} | {r['remat']} | {r['options']} | {r['layout']} ({r['devices']}) | "
+                     f"{r['wall_min_s']:.3g} | {r['wall_median_s']:.3g} | "
                      f"{r['cpu_min_s']:.3g} | {r['ratio_wall_min']:.3g} / {r['ratio_wall_median']:.3g} / "
                      f"{r['ratio_cpu_min']:.3g} | {r['compile_s']:.3g} |")
     print("\n".join(lines))

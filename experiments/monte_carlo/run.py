@@ -9,13 +9,14 @@ import math
 import os
 import sys
 import time
-from typing import Any, Callable, Optional
+from typing import Any, Callable
 
 import numpy as np
 
 from experiments.common import actuator_json, run_hash, write_json
 from jaxrobot import robots
 from tuning import argtypes as at
+from jaxrobot import montecarlo as mc_devices  # importing it does not start JAX's backend
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="skip chunks already saved under OUT/chunks")
     p.add_argument("--out", type=at.output_dir, default=None, help="output folder (default results/monte_carlo/<robot>)")
     p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
-    p.add_argument("--host-devices", type=_host_devices, default="auto",
+    p.add_argument("--host-devices", type=at.host_devices, default="auto",
                    help="CPU devices to split this process's CPU into (XLA_FLAGS "
                         "--xla_force_host_platform_device_count): 'auto' = cores / processes, 'none' = leave "
                         "XLA_FLAGS alone, or a number. Only affects the CPU platform; set before JAX starts")
@@ -222,31 +223,9 @@ def _entries(args) -> list[dict]:
     return entries
 
 
-def _host_devices(text: str) -> str:
-    """argparse type of --host-devices: 'auto', 'none' or an integer >= 1."""
-    if text in ("auto", "none"):
-        return text
-    at.positive_int(text)
-    return text
-
-
-def force_host_devices(spec: str, num_processes: int = 1) -> Optional[int]:
-    """Split the CPU into several JAX devices (so that the sharded sample axis uses every
-    core; one CPU device runs its vmapped scan on about one core). Must run before the
-    JAX backend starts; does nothing if XLA_FLAGS already forces a count or spec is 'none'."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if spec == "none" or "xla_force_host_platform_device_count" in flags:
-        return None
-    n = max(1, (os.cpu_count() or 1) // max(1, num_processes)) if spec == "auto" else int(spec)
-    if n < 1:
-        raise ValueError(f"--host-devices must be >= 1, 'auto' or 'none', got {spec!r}")
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
-    return n
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    force_host_devices(args.host_devices, args.num_processes)
+    mc_devices.force_host_devices(args.host_devices, args.num_processes)
     import jax
 
     if args.num_processes > 1:
