@@ -436,7 +436,7 @@ def main(argv=None) -> int:
                for k, (pr, _) in heldout.items()}
     heldout = {k: (pr, P.place(b, eval_mesh)) for k, (pr, b) in heldout.items()}
     before = {k: rollers[k](pr.base_gains, b) for k, (pr, b) in heldout.items()}
-    phases = dict(heldout_before_s=_elapsed(t_start, before))
+    phases = dict(heldout_before_s=_elapsed(t_start, before))  # with drawing the batches
 
     # Measured cost of one forward rollout of the training batch (compiled, warm).
     # compiled as the tuner's update is (trainer.compiler_options) and split over the same devices,
@@ -455,7 +455,7 @@ def main(argv=None) -> int:
 
     t_train = time.perf_counter()
     gains, state, info = trainer.train(
-        train_problem, tunable, train_batch, weights, cfg,
+        train_problem, tunable, placed, weights, cfg,
         checkpoint_path=ckpt, resume=args.resume, run_description=description, mesh=mesh)
     iteration_s = (info["wall_time_s"] - (info["first_iteration_s"] or 0.0)) / max(len(state.history) - 1, 1)
 

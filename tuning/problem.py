@@ -146,15 +146,24 @@ def over_batch(fn: Callable, mesh: Optional[Mesh]) -> Callable:
         return fn
 
     def split(x, batch: Batch):
-        B = batch_size(batch)
-        if B % mesh.size:
-            raise ValueError(f"a batch of {B} rollouts cannot be split over {mesh.size} devices; "
-                             f"use a multiple of {mesh.size} (or one device)")
+        check_split(batch, mesh)
         # check_vma=False: the scan carries start replicated (from x) and become per-device varying
         return jax.shard_map(fn, mesh=mesh, in_specs=(PartitionSpec(), batch_specs(batch)),
                              out_specs=PartitionSpec(mc.AXIS), check_vma=False)(x, batch)
 
     return split
+
+
+def check_split(batch: Batch, mesh: Optional[Mesh]) -> Optional[Mesh]:
+    """``mesh`` if it splits ``batch`` (None for no mesh or one device); ``ValueError`` if the
+    batch size is not a multiple of the mesh's."""
+    if mesh is None or mesh.size == 1:
+        return None
+    B = batch_size(batch)
+    if B % mesh.size:
+        raise ValueError(f"a batch of {B} rollouts cannot be split over {mesh.size} devices; "
+                         f"use a multiple of {mesh.size} (or one device)")
+    return mesh
 
 
 def place(batch: Batch, mesh: Optional[Mesh]) -> Batch:

@@ -40,7 +40,7 @@ import optax
 from jax.sharding import NamedSharding, PartitionSpec
 
 from tuning import objective, transforms
-from tuning.problem import Batch, Problem, over_batch, place, rollout_batch
+from tuning.problem import Batch, Problem, check_split, over_batch, place, rollout_batch
 
 Array = Any
 
@@ -132,24 +132,31 @@ def _terms(problem: Problem, traj) -> dict:
                                 getattr(problem, "f_scale", 1.0))
 
 
-def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig, mesh=None) -> Callable:
-    """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable.
+def per_rollout_terms(problem: Problem, mesh=None) -> Callable:
+    """``terms(theta, batch) -> {term: (B,)}``: the raw loss terms of every rollout at θ.
 
-    ``mesh`` (a 1-D :func:`jaxrobot.montecarlo.make_mesh`): the rollouts and their loss terms
-    run split over its devices (:func:`tuning.problem.over_batch`); the risk, a CVaR included,
-    is taken over the whole batch. On CPU, one device per core: the reverse pass of a small
-    batch otherwise runs on one core (docs/results/performance.md §8)."""
-    if cfg.grad_mode == "forward" and problem.scenario.config.remat is not None:
-        # forward sensitivities keep no tape: checkpointing only adds work (measured 5x at 1 s)
-        problem = problem._replace(scenario=problem.scenario._replace(
-            config=problem.scenario.config._replace(remat=None)))
-
-    def per_rollout(theta, batch: Batch):
+    ``mesh`` (a 1-D :func:`jaxrobot.montecarlo.make_mesh`): the rollouts run split over its
+    devices (:func:`tuning.problem.over_batch`); the terms come back split along B."""
+    def terms(theta, batch: Batch):
         gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
         trajs = rollout_batch(problem, gains, batch)
         return jax.vmap(lambda tr: _terms(problem, tr))(trajs)
 
-    per_rollout = over_batch(per_rollout, mesh)
+    return over_batch(terms, mesh)
+
+
+def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig, mesh=None) -> Callable:
+    """``loss(theta, batch, norms) -> (risk, per-rollout terms)``; pure, differentiable.
+
+    ``mesh``: the rollouts and their loss terms run split over its devices
+    (:func:`per_rollout_terms`); the risk, a CVaR included, is taken over the whole batch. On
+    CPU, one device per core: the reverse pass of a small batch otherwise runs on one core
+    (docs/results/performance.md §8)."""
+    if cfg.grad_mode == "forward" and problem.scenario.config.remat is not None:
+        # forward sensitivities keep no tape: checkpointing only adds work (measured 5x at 1 s)
+        problem = problem._replace(scenario=problem.scenario._replace(
+            config=problem.scenario.config._replace(remat=None)))
+    per_rollout = per_rollout_terms(problem, mesh)
 
     def loss(theta, batch: Batch, norms):
         terms = per_rollout(theta, batch)
@@ -159,19 +166,22 @@ def make_loss(problem: Problem, weights: objective.LossWeights, cfg: TrainConfig
     return loss
 
 
-def term_norms(problem: Problem, weights, batch: Batch, theta) -> dict:
-    """Batch means of each loss term at the starting gains (finite rollouts only)."""
-    gains = transforms.to_gains(theta, problem.base_gains, problem.constraints)
-    trajs = jax.jit(lambda g, b: rollout_batch(problem, g, b))(gains, batch)
-    terms = jax.vmap(lambda tr: _terms(problem, tr))(trajs)
-    ok = ~trajs.diverged
-    if not bool(jnp.any(ok)):
+def norms_from_terms(terms: dict) -> dict:
+    """Batch means of each raw term over the rollouts that did not diverge (1.0 where the mean is 0)."""
+    ok = ~np.asarray(terms["diverged"], bool)
+    if not ok.any():
         raise ValueError("every rollout of the training batch diverges at the starting gains")
     norms = {}
     for k in objective.TERMS:
-        v = float(jnp.sum(jnp.where(ok, terms[k], 0.0)) / jnp.sum(ok))
+        v = float(np.asarray(terms[k])[ok].mean())
         norms[k] = v if v > 0 else 1.0
     return norms
+
+
+def term_norms(problem: Problem, weights, batch: Batch, theta, mesh=None) -> dict:
+    """Batch means of each loss term at the starting gains (finite rollouts only), the rollouts
+    split over ``mesh`` as :func:`make_loss` splits them."""
+    return norms_from_terms(jax.jit(per_rollout_terms(problem, mesh))(theta, place(batch, mesh)))
 
 
 class TrainState(NamedTuple):
@@ -300,9 +310,7 @@ def train(
     main job's 30 losses on 1 and 2 devices agree to 9e-7 relative)."""
     check_train_config(cfg)
     objective.check_weights(weights)
-    B = int(train_batch.state0.shape[0])
-    if mesh is not None and B % mesh.size:
-        raise ValueError(f"a training batch of {B} rollouts cannot be split over {mesh.size} devices")
+    mesh = check_split(train_batch, mesh)
     theta0 = transforms.init_params(problem.base_gains, tunable, problem.constraints)
     opt = make_optimizer(cfg)
     run_id = _run_id(tunable, weights, cfg, run_description)
@@ -313,7 +321,8 @@ def train(
             raise ValueError(f"--resume given but there is no checkpoint at {checkpoint_path!r}")
         state, norms = load_checkpoint(checkpoint_path, state, run_id)
     else:
-        norms = term_norms(problem, weights, train_batch, theta0) if cfg.normalise else {k: 1.0 for k in objective.TERMS}
+        norms = (term_norms(problem, weights, train_batch, theta0, mesh) if cfg.normalise
+                 else {k: 1.0 for k in objective.TERMS})
 
     loss = make_loss(problem, weights, cfg, mesh)
     train_batch = place(train_batch, mesh)
@@ -328,7 +337,7 @@ def train(
         theta = transforms.project(optax.apply_updates(theta, updates), problem.base_gains, problem.constraints)
         return theta, opt_state, value, finite, applied
 
-    if mesh is not None and mesh.size > 1:
+    if mesh is not None:
         # replicated on the mesh from the start, as the update returns them: else the second
         # call sees other input shardings and compiles the update again
         whole = NamedSharding(mesh, PartitionSpec())
@@ -359,7 +368,7 @@ def train(
                                                         best_value, nonfinite_applied), run_id, norms)
     state = TrainState(theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied)
     gains = transforms.to_gains(best_theta, problem.base_gains, problem.constraints)
-    if mesh is not None and mesh.size > 1:
+    if mesh is not None:
         # host values, not arrays replicated on the mesh: a rollout jitted for the starting gains
         # would compile again for the other input sharding (measured: 36 s for the 3-RRC's)
         gains = jax.device_get(gains)

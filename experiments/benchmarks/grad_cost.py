@@ -78,7 +78,10 @@ def main(argv=None) -> dict:
     opts = {"default": None, "trainer": dict(trainer.GRADIENT_COMPILER_OPTIONS)}
     chosen = [o for o in args.options.split(",") if o]
     load_before = os.getloadavg()
-    meshes = {"one": None, "split": cli.batch_mesh("auto", args.batch) if "split" in layouts else None}
+    try:
+        meshes = {"one": None, "split": cli.batch_mesh(args.host_devices, args.batch) if "split" in layouts else None}
+    except at.UsageError as err:
+        raise SystemExit(f"--layouts split: {err}") from None
     if "split" in layouts and meshes["split"] is None:
         raise SystemExit(f"--layouts split: one device only (JAX has {len(jax.devices())}; the batch of "
                          f"{args.batch} must be a multiple of the device count)")

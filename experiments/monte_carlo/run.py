@@ -14,9 +14,9 @@ from typing import Any, Callable
 import numpy as np
 
 from experiments.common import actuator_json, run_hash, write_json
+from jaxrobot import montecarlo as mc  # importing it does not start JAX's backend
 from jaxrobot import robots
 from tuning import argtypes as at
-from jaxrobot import montecarlo as mc_devices  # importing it does not start JAX's backend
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,8 +91,6 @@ def save_chunk(folder: str, result, run_hash: str) -> None:
 
 def load_chunk(folder: str, c: int, start: int, stop: int, run_hash: str):
     """Read chunk ``c``; ``ValueError`` if it is corrupt or from another run configuration."""
-    from jaxrobot import montecarlo as mc
-
     path = _chunk_path(folder, c)
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -126,8 +124,6 @@ def run_controller(label: str, study, cfg, gains, samples, chunk_size: int, mesh
     ``compiled``: a :func:`jaxrobot.montecarlo.compile_chunk_fn` result to reuse.
     Returns (SampleMetrics over all samples, timing/progress info dict).
     """
-    from jaxrobot import montecarlo as mc
-
     n = int(np.shape(samples.index)[0])
     chunk, n_chunks = mc.plan_chunks(n, chunk_size, 1 if mesh is None else mesh.size)
     bounds = [(c * chunk, min((c + 1) * chunk, n)) for c in range(n_chunks)]
@@ -180,7 +176,6 @@ def _robot_controllers(robot: str) -> list[str]:
 
 def _entries(args) -> list[dict]:
     """(label, controller, gains source, study, gains) of every controller to evaluate."""
-    from jaxrobot import montecarlo as mc
     from jaxrobot.control import registry
     from jaxrobot.sim import check_config
     from tuning.transforms import gains_from_json
@@ -225,7 +220,7 @@ def _entries(args) -> list[dict]:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    mc_devices.force_host_devices(args.host_devices, args.num_processes)
+    mc.force_host_devices(args.host_devices, args.num_processes)
     import jax
 
     if args.num_processes > 1:
@@ -234,7 +229,6 @@ def main(argv=None) -> int:
                                    num_processes=args.num_processes, process_id=args.process_id)
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
-    from jaxrobot import montecarlo as mc
     from jaxrobot import scenarios as sc
 
     t_start = time.perf_counter()

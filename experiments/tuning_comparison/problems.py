@@ -112,14 +112,7 @@ class Compiled:
         :func:`tuning.trainer.term_norms`), and the training loss there."""
         ones = {k: jnp.asarray(1.0) for k in objective.TERMS}
         _, terms = self.one(jnp.asarray(self.x0), batch, ones)
-        ok = ~np.asarray(terms["diverged"], bool)
-        if not ok.any():
-            raise ValueError("every rollout of the training batch diverges at the starting gains")
-        out = {}
-        for k in objective.TERMS:
-            v = float(np.asarray(terms[k])[ok].mean())
-            out[k] = jnp.asarray(v if v > 0 else 1.0)
-        return out
+        return {k: jnp.asarray(v) for k, v in trainer.norms_from_terms(terms).items()}
 
 
 def measure_ratio(comp: Compiled, batch, norms, repeats: int = 5) -> dict:
