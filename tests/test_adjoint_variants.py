@@ -1,8 +1,8 @@
 """The implicit-differentiation variants of experiments.benchmarks.adjoint differentiate the same
-plant: their primal, reverse- and forward-mode Jacobians of the state derivative equal the
-library's (which JAX differentiates through the solves; forward mode where the variant has one)
-and central differences (float64;
-Jacobians to 1e-10 of their largest entry, differences to 1e-6)."""
+plant: their value, pullback of a random cotangent (to the parameters, state, input and
+disturbance) and push-forward of a random state tangent (where the variant has forward mode: a
+custom_vjp has none) equal the library's, which JAX differentiates through the solves, and
+central differences (float64; to 1e-10 relative, differences to 1e-6)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -15,39 +15,42 @@ from jaxrobot import robots
 
 def _point(robot):
     sc = robots.get(robot).scenario()
-    key = jax.random.PRNGKey(7)
     n = sc.state0.shape[0] // 2
-    state = sc.state0.at[n:].set(0.3 * jax.random.normal(key, (n,)))
+    state = sc.state0.at[n:].set(0.3 * jax.random.normal(jax.random.PRNGKey(7), (n,)))
     u = jnp.linspace(-1.0, 2.0, 3) * (10.0 if robot == "ups_pu" else 1.0)
-    d = jnp.array([0.2, -0.1, 0.05])
-    return sc.plant, sc.plant_params, state, u, d
+    return sc.plant, sc.plant_params, state, u, jnp.array([0.2, -0.1, 0.05])
+
+
+def _derivatives(f, w, v, forward: bool):
+    """One compiled call: value, the cotangent w's pullback to (params, state, u, d) and the
+    tangent v's push-forward from the state (random projections of the Jacobians: a wrong
+    rule fails them almost surely, at a fraction of the full Jacobians' compile time)."""
+    def all_of(p, s, u, d):
+        val, pull = jax.vjp(f, p, s, u, d)
+        push = jax.jvp(lambda s: f(p, s, u, d), (s,), (v,))[1] if forward else None
+        return val, pull(w), push
+    return jax.jit(all_of, compiler_options={"xla_cpu_use_fusion_emitters": False})
 
 
 @pytest.mark.parametrize("robot", ["ups_pu", "rrc"])
 def test_implicit_variants_differentiate_the_same_dynamics(robot):
     plant, params, state, u, d = _point(robot)
     f = lambda p, s, u, d: plant.dynamics(p, s, u, d)
-    ref_val = f(params, state, u, d)
-    ref = jax.jacrev(f, argnums=(1, 2, 3))(params, state, u, d)
-    ref_p = jax.jacrev(f)(params, state, u, d)
-    scale = max(float(jnp.abs(a).max()) for a in jax.tree.leaves(ref))
-    checked = 0
-    for name, fn in adjoint.variants(robot).items():
-        with adjoint.installed(robot, fn):
-            val = jax.jit(f)(params, state, u, d)
-            # a custom_vjp has no forward mode (JAX refuses it)
-            for jac in (jax.jacrev,) if name.endswith("_vjp") else (jax.jacrev, jax.jacfwd):
-                got = jax.jit(jac(f, argnums=(1, 2, 3)))(params, state, u, d)
-                for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref)):
-                    np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * scale, err_msg=f"{name} {jac.__name__}")
-            got_p = jax.jit(jax.jacrev(f))(params, state, u, d)  # the inertia parameters' cotangents too
-            for a, b in zip(jax.tree.leaves(got_p), jax.tree.leaves(ref_p)):
-                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.abs(b).max() + 1.0), err_msg=name)
-            np.testing.assert_allclose(val, ref_val, rtol=1e-12, atol=1e-12 * float(jnp.abs(ref_val).max()))
-            # an independent check of the implicit rule: central differences along one direction
-            v = jax.random.normal(jax.random.PRNGKey(1), state.shape)
-            fd = directional_derivative(lambda s: f(params, s, u, d), state, v, eps=1e-6)
-            jv = jax.jacrev(lambda s: f(params, s, u, d))(state) @ v
-            np.testing.assert_allclose(jv, fd, rtol=1e-6, atol=1e-6 * float(np.abs(fd).max()), err_msg=name)
-            checked += 1
-    assert checked == 3
+    w = jax.random.normal(jax.random.PRNGKey(2), state.shape)
+    v = jax.random.normal(jax.random.PRNGKey(1), state.shape)
+    ref_val, ref_pull, ref_push = _derivatives(f, w, v, True)(params, state, u, d)
+    fd = directional_derivative(lambda s: jax.jit(f)(params, s, u, d), state, v, eps=1e-6)
+    np.testing.assert_allclose(ref_push, fd, rtol=1e-6, atol=1e-6 * float(np.abs(fd).max()))
+    names = [n for n in adjoint.variants(robot) if n != "direct"]  # "direct" is the library itself
+    for name in names:
+        with adjoint.installed(robot, adjoint.variants(robot)[name]):
+            val, pull, push = _derivatives(f, w, v, not name.endswith("_vjp"))(params, state, u, d)
+        np.testing.assert_allclose(val, ref_val, rtol=1e-12, atol=1e-12 * float(jnp.abs(ref_val).max()))
+        for a, b in zip(jax.tree.leaves(pull), jax.tree.leaves(ref_pull)):  # params, state, u, d
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * float(jnp.abs(b).max() + 1.0), err_msg=name)
+        if push is not None:
+            np.testing.assert_allclose(push, ref_push, rtol=1e-10, atol=1e-10 * float(jnp.abs(ref_push).max()),
+                                       err_msg=f"{name} forward")
+        # the pullback against central differences (independent of every rule): w·(J v)
+        np.testing.assert_allclose(float(pull[1] @ v), float(w @ fd), rtol=1e-6, err_msg=name)
+    assert len(names) == 2

@@ -210,8 +210,9 @@ def spawned(tmp_path_factory):
     script.write_text(SUBPROCESS.format(root=ROOT, tests=os.path.join(ROOT, "tests"), src=str(d / "problem.py"),
                                         n=N))
     base = dict(os.environ, JAX_PLATFORMS="cpu")
-    four = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=4")
-    two = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    flags = os.environ.get("XLA_FLAGS", "")  # the suite's compile flags (conftest.py), plus the devices
+    four = dict(base, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=4".strip())
+    two = dict(base, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2".strip())
     port = str(_free_port())
     run = lambda args, env: subprocess.Popen([sys.executable, str(script)] + args, env=env, text=True,
                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)

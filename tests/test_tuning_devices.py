@@ -70,7 +70,8 @@ print("RESULT " + json.dumps(out))
 
 
 def _two_devices(args, **kw):
-    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    flags = os.environ.get("XLA_FLAGS", "")  # the suite's compile flags (conftest.py), plus the devices
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2".strip())
     return subprocess.run([sys.executable] + args, env=env, cwd=ROOT, text=True, capture_output=True,
                           timeout=900, **kw)
 
