@@ -37,7 +37,7 @@ import contextlib
 import os
 import time
 
-from experiments.common import write_json
+from experiments.benchmarks.harness import interleaved, report
 from tuning import argtypes as at
 
 CONTROLLERS = {"ups_pu": "hclsmc_observer", "rrc": "nn_tsmc"}
@@ -271,15 +271,7 @@ def main(argv=None) -> dict:
     print("largest relative difference of the value and gradient from direct:", agree)
     if max(agree.values()) > 1e-8:
         raise SystemExit(f"a variant's gradient differs from the direct one: {agree}")
-    wall = {k: [] for k in calls}
-    cpu = {k: [] for k in calls}
-    for i in range(args.repeats):
-        for k, (c, a) in calls.items():
-            c0, t0 = time.process_time(), time.perf_counter()
-            jax.block_until_ready(c(*a))
-            wall[k].append(time.perf_counter() - t0)
-            cpu[k].append(time.process_time() - c0)
-        print(f"round {i + 1}/{args.repeats}", flush=True)
+    wall, cpu = interleaved(calls, args.repeats)
     rows = []
     base = min(wall[("direct", "grad")])
     for name in variants(args.robot):
@@ -299,12 +291,7 @@ def main(argv=None) -> dict:
         lines.append(f"| {r['variant']} | {r['forward_wall_min_s']:.3g} | {r['grad_wall_min_s']:.3g} | "
                      f"{r['grad_over_direct']:.3f} | {r['ratio_wall_min']:.3g} / {r['ratio_cpu_min']:.3g} | "
                      f"{r['compile_grad_s']:.3g} | {r['max_rel_diff']:.1e} |")
-    print("\n".join(lines))
-    os.makedirs(args.out, exist_ok=True)
-    write_json(os.path.join(args.out, "metrics.json"), metrics)
-    print(f"wrote {os.path.join(args.out, 'metrics.json')}")
-    return metrics
-
+    return report(args.out, metrics, lines)
 
 if __name__ == "__main__":
     main()

@@ -24,7 +24,7 @@ import argparse
 import os
 import time
 
-from experiments.common import write_json
+from experiments.benchmarks.harness import interleaved, report
 from tuning import argtypes as at
 
 OPTIONS = ("default", "trainer")
@@ -110,17 +110,7 @@ def main(argv=None) -> dict:
                     compile_s[key] = time.perf_counter() - t0
                     compile_s.setdefault((what, o, lay), compile_s[key])
                     print(f"compiled {key}: {compile_s[key]:.1f} s", flush=True)
-    for c, a in calls.values():
-        jax.block_until_ready(c(*a))
-    wall = {k: [] for k in calls}
-    cpu = {k: [] for k in calls}
-    for i in range(args.repeats):
-        for k, (c, a) in calls.items():
-            c0, t0 = time.process_time(), time.perf_counter()
-            jax.block_until_ready(c(*a))
-            wall[k].append(time.perf_counter() - t0)
-            cpu[k].append(time.process_time() - c0)
-        print(f"round {i + 1}/{args.repeats}", flush=True)
+    wall, cpu = interleaved(calls, args.repeats)
     rows = []
     for (what, remat, o, lay), w in wall.items():
         key = (what, remat, o, lay)
@@ -144,12 +134,7 @@ def main(argv=None) -> dict:
                      f"{r['wall_min_s']:.3g} | {r['wall_median_s']:.3g} | "
                      f"{r['cpu_min_s']:.3g} | {r['ratio_wall_min']:.3g} / {r['ratio_wall_median']:.3g} / "
                      f"{r['ratio_cpu_min']:.3g} | {r['compile_s']:.3g} |")
-    print("\n".join(lines))
-    os.makedirs(args.out, exist_ok=True)
-    write_json(os.path.join(args.out, "metrics.json"), metrics)
-    print(f"wrote {os.path.join(args.out, 'metrics.json')}")
-    return metrics
-
+    return report(args.out, metrics, lines)
 
 if __name__ == "__main__":
     main()

@@ -47,6 +47,37 @@ def timed(fn, repeats: int, min_repeats: int = 3, budget_s: float = 20.0, warm_s
     return dict(wall_s=median(walls), cpu_s=median(cpus), repeats=n, walls=walls, warmup_s=warm)
 
 
+def interleaved(calls: dict, repeats: int) -> tuple[dict, dict]:
+    """Wall-clock and process-CPU seconds of every ``calls[key] = (compiled, args)``, ``repeats``
+    rounds with the calls interleaved (a shared machine's load hits every entry alike), after
+    one warm call each: ``({key: [wall, ...]}, {key: [cpu, ...]})``."""
+    import jax
+
+    for c, a in calls.values():
+        jax.block_until_ready(c(*a))
+    wall = {k: [] for k in calls}
+    cpu = {k: [] for k in calls}
+    for i in range(repeats):
+        for k, (c, a) in calls.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            jax.block_until_ready(c(*a))
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+        print(f"round {i + 1}/{repeats}", flush=True)
+    return wall, cpu
+
+
+def report(out_dir: str, metrics: dict, lines: list) -> dict:
+    """Print the table, write ``out_dir/metrics.json`` and say where."""
+    from experiments.common import write_json
+
+    print("\n".join(lines))
+    os.makedirs(out_dir, exist_ok=True)
+    write_json(os.path.join(out_dir, "metrics.json"), metrics)
+    print(f"wrote {os.path.join(out_dir, 'metrics.json')}")
+    return metrics
+
+
 def compile_fn(fn, *args) -> tuple[Any, dict]:
     """AOT-compile ``jax.jit(fn)`` for ``args``: (compiled, {trace_s, compile_s, memory})."""
     import jax
