@@ -53,6 +53,7 @@ from jaxrobot import metrics, robots
 from jaxrobot import results
 from jaxrobot import scenarios as sc
 from jaxrobot.control.base import Controller
+from jaxrobot import sim
 from jaxrobot.sim import simulate
 
 Array = Any
@@ -297,21 +298,26 @@ def plan_chunks(n_samples: int, chunk_size: int, n_devices: int = 1) -> tuple[in
     return chunk, -(-n_samples // chunk)
 
 
-def make_chunk_fn(study: Study, cfg: MCConfig, mesh: Optional[Mesh] = None):
+def make_chunk_fn(study: Study, cfg: MCConfig, mesh: Optional[Mesh] = None,
+                  compiler_options: Optional[dict] = None):
     """Jitted ``f(gains, samples) -> SampleMetrics`` over a chunk of :class:`Samples` (B,).
 
     With a mesh, the samples are split over the mesh's ``"samples"`` axis by
     ``shard_map`` (B must be a multiple of the mesh size), gains are
     replicated, and the outputs come back sharded the same way. No collective
     is needed: samples are independent.
+
+    ``compiler_options``: XLA options of the executable; None = the toolkit's
+    (:func:`jaxrobot.sim.compiler_options`), ``{}`` = XLA's defaults.
     """
+    opts = sim.compiler_options() if compiler_options is None else (dict(compiler_options) or None)
     batched = jax.vmap(lambda g, s: sample_metrics(study, cfg, g, s), in_axes=(None, 0))
     if mesh is None:
-        return jax.jit(batched)
+        return jax.jit(batched, compiler_options=opts)
     # check_vma=False: the simulator's scan carries start replicated (from the
     # gains) and become per-device varying, which the checker would reject.
     return jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec(AXIS)),
-                                 out_specs=PartitionSpec(AXIS), check_vma=False))
+                                 out_specs=PartitionSpec(AXIS), check_vma=False), compiler_options=opts)
 
 
 def take(samples: Samples, idx: np.ndarray) -> Samples:
@@ -359,12 +365,13 @@ class Compiled(NamedTuple):
 
 
 def compile_chunk_fn(study: Study, cfg: MCConfig, gains: Any, samples: Samples, chunk: int,
-                     mesh: Optional[Mesh] = None) -> Compiled:
-    """Ahead-of-time compile the chunk function for ``chunk`` samples (timed apart from running)."""
+                     mesh: Optional[Mesh] = None, compiler_options: Optional[dict] = None) -> Compiled:
+    """Ahead-of-time compile the chunk function for ``chunk`` samples (timed apart from running;
+    ``compiler_options`` as in :func:`make_chunk_fn`)."""
     n_dev = 1 if mesh is None else mesh.size
     if chunk % n_dev:
         raise ValueError(f"chunk size {chunk} is not a multiple of the {n_dev} devices")
-    f = make_chunk_fn(study, cfg, mesh)
+    f = make_chunk_fn(study, cfg, mesh, compiler_options)
     t0 = time.perf_counter()
     compiled = f.lower(shard(gains, mesh, PartitionSpec()), shard(chunk_samples(samples, 0, chunk), mesh)).compile()
     return Compiled(compiled, time.perf_counter() - t0, chunk, mesh)

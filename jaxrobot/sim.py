@@ -46,7 +46,9 @@ transposed, to it.
 
 Entry points: :func:`simulate` is pure and traceable (wrap it in ``jit``,
 ``vmap``, ``grad``); :func:`check_simulation` validates concrete inputs
-outside ``jit`` and raises ``ValueError`` naming the problem.
+outside ``jit`` and raises ``ValueError`` naming the problem;
+:func:`compiler_options` is what the toolkit's own programs (the tuner's update,
+the Monte-Carlo chunks) pass to ``jax.jit``.
 """
 from __future__ import annotations
 
@@ -62,6 +64,19 @@ from jaxrobot.plant import Plant
 from jaxrobot import results as results_lib  # issue #16: per-sample result codes
 
 Array = Any
+
+# XLA:CPU compile options for closed-loop programs. Its default fusion emitters turn the
+# transposed closed loop into large kernels that recompute shared subexpressions (the
+# small-batch reverse pass runs ≈ 2× slower) and compile 1.5–2.5× slower; a large-batch
+# forward rollout runs 1.0–1.1× faster without them (docs/results/performance.md §5.2, §10).
+# Only the CPU backend reads them.
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def compiler_options(backend: Optional[str] = None) -> Optional[dict]:
+    """``compiler_options`` for ``jax.jit`` of a closed loop on ``backend`` (default: JAX's):
+    a copy of :data:`CPU_COMPILER_OPTIONS` on CPU, None (XLA's defaults) elsewhere."""
+    return dict(CPU_COMPILER_OPTIONS) if (backend or jax.default_backend()) == "cpu" else None
 
 
 class Actuator(NamedTuple):

@@ -103,3 +103,12 @@ def _close(actual, desired, rtol, atol, what):
     # bool and integer records (flags, indices) compare as numbers
     a, d = (x.astype(float) if x.dtype.kind in "biu" else x for x in (a, d))
     np.testing.assert_allclose(a, d, rtol=rtol, atol=atol, err_msg=what)
+
+
+def hlo_program(compiled: Any) -> list:
+    """A compiled executable's optimised HLO instructions, without metadata (source lines, call
+    stacks), so that two compiles of the same program compare equal."""
+    import re
+
+    text = re.sub(r",? metadata=\{[^}]*\}", "", compiled.as_text())
+    return [line for line in text.splitlines() if line.startswith(("%", "ENTRY", "  ", "}"))]

@@ -14,7 +14,7 @@ import pytest
 
 from jaxrobot import montecarlo as mc
 from jaxrobot.sim import simulate
-from helpers import assert_close
+from helpers import assert_close, hlo_program
 from pdutil import PD
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -79,6 +79,26 @@ def test_chunked_equals_unchunked_and_padding_dropped(setup, chunk3):
     assert [(r.start, r.stop) for r in chunks] == [(0, 3), (3, 6), (6, 9), (9, 10)]
     _assert_same(mc.concat([r.metrics for r in chunks]), single)
     np.testing.assert_array_equal(single.index, np.arange(N))
+
+
+def test_chunk_fn_compiles_with_the_toolkit_options(setup):
+    """compile_chunk_fn defaults to jaxrobot.sim.compiler_options() (XLA:CPU without its fusion
+    emitters, as the tuner compiles): the same optimised HLO as an explicit request, another
+    one than with the emitters forced on (a per-executable option wins over XLA_FLAGS, which
+    conftest also sets), and the same numbers to rounding either way. The 4-device subprocess
+    runs without conftest's flag and checks that the default differs from XLA's defaults."""
+    from jaxrobot import sim
+
+    study, samples, whole, single = setup
+    assert sim.compiler_options("cpu") == sim.CPU_COMPILER_OPTIONS == {"xla_cpu_use_fusion_emitters": False}
+    assert sim.compiler_options("cpu") is not sim.CPU_COMPILER_OPTIONS  # a copy: callers may edit theirs
+    assert sim.compiler_options("gpu") is None
+    off = mc.compile_chunk_fn(study, CFG, GAINS, samples, N, compiler_options=sim.CPU_COMPILER_OPTIONS)
+    on = mc.compile_chunk_fn(study, CFG, GAINS, samples, N, compiler_options={"xla_cpu_use_fusion_emitters": True})
+    assert hlo_program(whole.fn) == hlo_program(off.fn)
+    assert hlo_program(whole.fn) != hlo_program(on.fn)
+    g = mc.shard(GAINS, None)
+    _assert_same(mc.to_host(on.fn(g, mc.shard(samples, None))), single, rtol=1e-9)
 
 
 def test_same_key_same_result_different_key_differs(setup):
@@ -182,6 +202,10 @@ samples = mc.draw_samples(jax.random.PRNGKey(0), {n}, study.nominal_amplitude, C
 mesh = mc.make_mesh()
 assert mesh.size == 4
 comp = mc.compile_chunk_fn(study, CFG, GAINS, samples, 4, mesh)
+if os.environ.get("CHECK_COMPILER_OPTIONS"):  # started without the suite's XLA_FLAGS: {{}} = XLA's defaults
+    from helpers import hlo_program
+    xla = mc.compile_chunk_fn(study, CFG, GAINS, samples, 4, mesh, compiler_options={{}})
+    assert hlo_program(comp.fn) != hlo_program(xla.fn), "compile_chunk_fn ignored the toolkit's options"
 out = comp.fn(mc.shard(GAINS, mesh, mc.PartitionSpec()), mc.shard(mc.chunk_samples(samples, 0, 4), mesh))
 assert len(out.stable_error_max.sharding.device_set) == 4
 assert len(out.stable_error_max.addressable_shards) == 4 // nproc
@@ -211,7 +235,8 @@ def spawned(tmp_path_factory):
                                         n=N))
     base = dict(os.environ, JAX_PLATFORMS="cpu")
     flags = os.environ.get("XLA_FLAGS", "")  # the suite's compile flags (conftest.py), plus the devices
-    four = dict(base, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=4".strip())
+    # the 4-device run without the suite's flags: it checks compile_chunk_fn's own options
+    four = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=4", CHECK_COMPILER_OPTIONS="1")
     two = dict(base, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2".strip())
     port = str(_free_port())
     run = lambda args, env: subprocess.Popen([sys.executable, str(script)] + args, env=env, text=True,

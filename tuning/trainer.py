@@ -39,6 +39,7 @@ import numpy as np
 import optax
 from jax.sharding import NamedSharding, PartitionSpec
 
+from jaxrobot import sim
 from tuning import objective, transforms
 from tuning.problem import Batch, Problem, check_split, over_batch, place, rollout_batch
 
@@ -108,17 +109,16 @@ def value_and_grad(fun: Callable, mode: str = "reverse") -> Callable:
     return forward
 
 
-# XLA:CPU compiles the update (loss, gradient, optimiser) with these options. Its default
-# fusion emitters turn the transposed closed loop into larger kernels that recompute shared
-# subexpressions; without them the reverse pass of the small-batch tuning loss runs about
-# twice as fast and compiles faster, while a forward rollout is unaffected to within noise
-# (docs/results/performance.md). Only the CPU backend reads them.
-GRADIENT_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+# XLA:CPU compiles the update (loss, gradient, optimiser) with the toolkit's closed-loop
+# options: without XLA:CPU's fusion emitters the reverse pass of the small-batch tuning loss
+# runs about twice as fast and compiles faster (jaxrobot.sim.CPU_COMPILER_OPTIONS,
+# docs/results/performance.md). Only the CPU backend reads them.
+GRADIENT_COMPILER_OPTIONS = sim.CPU_COMPILER_OPTIONS
 
 
 def compiler_options() -> Optional[dict]:
-    """``compiler_options`` for ``jax.jit`` of a gradient: :data:`GRADIENT_COMPILER_OPTIONS` on CPU, else None."""
-    return dict(GRADIENT_COMPILER_OPTIONS) if jax.default_backend() == "cpu" else None
+    """``compiler_options`` for ``jax.jit`` of a gradient: :func:`jaxrobot.sim.compiler_options`."""
+    return sim.compiler_options()
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:

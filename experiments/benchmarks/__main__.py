@@ -156,7 +156,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grad-xla-flags", default="--xla_cpu_use_fusion_emitters=false",
                    help="XLA_FLAGS of the gradient workers (with XLA's defaults the backward pass of the "
                         "closed loop takes ~5x longer to compile; pass '' to measure that)")
-    p.add_argument("--xla-flags", default="", help="XLA_FLAGS of every other worker (default: XLA's defaults)")
+    p.add_argument("--xla-flags", default="--xla_cpu_use_fusion_emitters=false",
+                   help="XLA_FLAGS of every other worker (default: the toolkit's compile options, "
+                        "jaxrobot.sim.CPU_COMPILER_OPTIONS, as the tuner and the Monte-Carlo CLI compile; "
+                        "pass '' for XLA's defaults)")
     p.add_argument("--mujoco-batches", type=at.checked(at.int_list()), default="1,64,1024")
     p.add_argument("--mujoco-steps", type=at.checked(at.int_list()), default="1000,250,50")
     p.add_argument("--pinocchio-states", type=at.positive_int, default=2000)

@@ -9,6 +9,10 @@ on a GPU/TPU host use ``--devices native``) and each chunk size, the chunk
 function of :mod:`jaxrobot.montecarlo` is compiled ahead of time (compile time
 reported apart), run once to warm up, then timed over ``--repeats`` chunks with
 ``block_until_ready``. Throughput: samples/s and simulated sample-steps/s.
+``--compile xla,toolkit`` compiles each chunk function twice — with XLA's default
+options and with the toolkit's (:func:`jaxrobot.sim.compiler_options`, what
+``python -m experiments.monte_carlo`` uses) — and times the two interleaved, chunk
+by chunk, on the same samples; the ratio is reported per point.
 Writes ``results/bench_monte_carlo/metrics.json`` and ``throughput.png``.
 
 Forced host devices share the machine's cores: on a 2-core machine more than 2
@@ -27,6 +31,10 @@ import time
 from tuning import argtypes as at  # issue #16: argparse validators
 
 
+# --compile: the compiler_options argument of jaxrobot.montecarlo.compile_chunk_fn
+COMPILE = {"toolkit": None, "xla": {}}
+
+
 def _device_counts(text: str) -> str:
     """argparse type of --devices: 'native' or comma-separated counts >= 1."""
     return text if text == "native" else at.checked(at.int_list())(text)
@@ -41,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--devices", type=_device_counts, default="1,2,4", help="forced host device counts, or 'native'")
     p.add_argument("--repeats", type=at.positive_int, default=2, help="timed chunks per point (after one warm-up chunk)")
     p.add_argument("--float32", action="store_true")
+    p.add_argument("--compile", type=at.checked(at.name_list(tuple(COMPILE), allow_empty=False)), default="toolkit",
+                   help="compile options to time side by side: 'toolkit' = jaxrobot.sim.compiler_options() "
+                        "(the Monte-Carlo CLI's), 'xla' = XLA's defaults")
     p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "bench_monte_carlo"))
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     return p
@@ -85,24 +96,30 @@ def worker(args) -> dict:
     cfg = mc.MCConfig(sampler=sc.SamplerConfig(initial_error=0.01, noise_std=((1e-4,) * 3, (1e-3,) * 3)))
     n_steps = study.scenario.config.n_steps
     points = []
+    modes = args.compile.split(",")
     for c in [int(v) for v in args.chunks.split(",")]:
         chunk, _ = mc.plan_chunks(10**9, c, mesh.size)
         samples = mc.draw_samples(jax.random.PRNGKey(0), chunk * (args.repeats + 1), study.nominal_amplitude,
                                   cfg.sampler)
-        comp = mc.compile_chunk_fn(study, cfg, gains, samples, chunk, mesh)
+        comps = {m: mc.compile_chunk_fn(study, cfg, gains, samples, chunk, mesh, COMPILE[m]) for m in modes}
         g = mc.shard(gains, mesh, mc.PartitionSpec())
-        times = []
-        for r in range(args.repeats + 1):
+        times = {m: [] for m in modes}
+        for r in range(args.repeats + 1):  # the modes interleaved, chunk by chunk, on the same samples
             batch = mc.shard(mc.chunk_samples(samples, r, chunk), mesh)
-            t0 = time.perf_counter()
-            jax.block_until_ready(comp.fn(g, batch))
-            times.append(time.perf_counter() - t0)
-        run = float(np.sum(times[1:]))
-        sps = chunk * args.repeats / run
-        points.append(dict(chunk=chunk, compile_s=comp.compile_s, warmup_chunk_s=times[0], timed_chunks_s=times[1:],
-                           samples_per_s=sps, sample_steps_per_s=sps * n_steps))
-        print(f"  devices {mesh.size} chunk {chunk}: compile {comp.compile_s:.1f} s, {sps:.1f} samples/s",
-              file=sys.stderr, flush=True)
+            for m in modes:
+                t0 = time.perf_counter()
+                jax.block_until_ready(comps[m].fn(g, batch))
+                times[m].append(time.perf_counter() - t0)
+        for m in modes:
+            sps = chunk * args.repeats / float(np.sum(times[m][1:]))
+            points.append(dict(chunk=chunk, compile=m, compile_s=comps[m].compile_s, warmup_chunk_s=times[m][0],
+                               timed_chunks_s=times[m][1:], samples_per_s=sps, sample_steps_per_s=sps * n_steps))
+            print(f"  devices {mesh.size} chunk {chunk} compile={m}: compile {comps[m].compile_s:.1f} s, "
+                  f"{sps:.1f} samples/s", file=sys.stderr, flush=True)
+        if len(modes) > 1:
+            base = points[-len(modes)]
+            for p in points[-len(modes) + 1:]:
+                p["speedup_over_" + base["compile"]] = p["samples_per_s"] / base["samples_per_s"]
     return dict(devices=mesh.size, platform=jax.devices()[0].platform, controller=name, n_steps=n_steps,
                 points=points)
 
@@ -115,9 +132,11 @@ def plot(results: list, path: str, title: str) -> None:
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
     for r in results:
-        ch = [p["chunk"] for p in r["points"]]
-        a1.plot(ch, [p["samples_per_s"] for p in r["points"]], "o-", label=f"{r['devices']} device(s)")
-        a2.plot(ch, [p["compile_s"] for p in r["points"]], "o-", label=f"{r['devices']} device(s)")
+        for m in dict.fromkeys(p["compile"] for p in r["points"]):
+            pts = [p for p in r["points"] if p["compile"] == m]
+            ch, label = [p["chunk"] for p in pts], f"{r['devices']} device(s), {m} options"
+            a1.plot(ch, [p["samples_per_s"] for p in pts], "o-", label=label)
+            a2.plot(ch, [p["compile_s"] for p in pts], "o-", label=label)
     for ax, yl in ((a1, "throughput [samples/s]"), (a2, "compile time [s]")):
         ax.set_xscale("log", base=2)
         ax.set_xlabel("chunk size [samples]")
@@ -160,8 +179,8 @@ def main(argv=None) -> int:
         robot=args.robot, controller=ctrl, horizon=args.horizon, n_steps=results[0]["n_steps"],
         precision="float32" if args.float32 else "float64", cpu_count=os.cpu_count(),
         results=[dict(devices=r["devices"], platform=r["platform"],
-                      points=[dict(chunk=p["chunk"], samples_per_s=p["samples_per_s"],
-                                   sample_steps_per_s=p["sample_steps_per_s"]) for p in r["points"]])
+                      points=[{k: v for k, v in p.items() if k not in ("warmup_chunk_s", "timed_chunks_s")}
+                              for p in r["points"]])
                  for r in results],
         timing=dict(load_average_at_start=load, total_wall_s=time.perf_counter() - t_start,
                     per_device_count=[dict(devices=r["devices"], points=r["points"]) for r in results]),

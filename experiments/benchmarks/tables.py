@@ -141,7 +141,9 @@ def render_table(m: dict) -> str:
               "all cores).", "",
               "Layout: `vmap` = jit(rollout_batch) on one CPU device (the tuner's call); `sharded` = one CPU "
               "device per core, shard_map over the rollouts, lax.map chunks, unrolled RK4 (the Monte-Carlo "
-              "CLI's way of running a large batch). Same rollouts either way.", "",
+              "CLI's way of running a large batch). Same rollouts either way. Compiled with "
+              f"XLA_FLAGS='{meta['args'].get('xla_flags', '')}' (the default is the toolkit's options, "
+              "`jaxrobot.sim.CPU_COMPILER_OPTIONS`; `--xla-flags ''` gives XLA's defaults).", "",
               "| scenario | controller | layout | dtype | batch | steps (horizon) | compile [s] | robot-steps/s | "
               "steps/CPU-s | × MuJoCo | diverged |",
               "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]

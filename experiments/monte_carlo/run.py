@@ -15,7 +15,7 @@ import numpy as np
 
 from experiments.common import actuator_json, run_hash, write_json
 from jaxrobot import montecarlo as mc  # importing it does not start JAX's backend
-from jaxrobot import robots
+from jaxrobot import robots, sim
 from tuning import argtypes as at
 
 
@@ -269,6 +269,7 @@ def main(argv=None) -> int:
         stable_stage="t >= T/2", precision="float32" if args.float32 else "float64",
         devices=n_dev, platform=jax.devices()[0].platform, processes=jax.process_count(),
         xla_flags=os.environ.get("XLA_FLAGS", ""),
+        compiler_options=sim.compiler_options(),  # what mc.compile_chunk_fn compiles with
         command=" ".join(["python -m experiments.monte_carlo"] + (sys.argv[1:] if argv is None else list(argv))),
     )
     log(f"Monte Carlo on {args.robot}: {args.samples} samples × {len(entries)} controllers, chunk {chunk} "
@@ -285,7 +286,7 @@ def main(argv=None) -> int:
         # Neither how the run is launched nor the actuator limit change a chunk's numbers
         # ("saturated" is re-derived from the stored peak force below), so a resumed run
         # may change them: --resume --u-limit X re-summarises without recomputing.
-        for k in ("command", "processes", "u_limit", "xla_flags"):
+        for k in ("command", "processes", "u_limit", "xla_flags", "compiler_options"):
             desc.pop(k)
         desc["fields"] = list(mc.SampleMetrics._fields)  # chunk files of another layout do not resume
         folder = os.path.join(out, "chunks", e["label"].replace(" ", "_").replace("(", "").replace(")", ""))
