@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple
 
-import jax.numpy as jnp
 
 from jaxrobot import linalg
 

@@ -84,7 +84,6 @@ its own joints only, so ``∂φ/∂q_legs`` is block diagonal).
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, NamedTuple, Optional, Sequence
 
 import jax

@@ -59,7 +59,7 @@ import numpy as np
 from jaxrobot import results
 from jaxrobot import scenarios as sc
 from jaxrobot import linalg
-from jaxrobot.constraints import baumgarte_rhs, udwadia_kalaba_entries
+from jaxrobot.constraints import udwadia_kalaba_entries
 from jaxrobot.control import nn_tsmc as nn_tsmc_lib
 from jaxrobot.control import registry
 from jaxrobot.plant import ControlModel, Plant
