@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple
 
-
 from jaxrobot import linalg
 
 from jaxrobot import results
