@@ -308,7 +308,8 @@ def make_chunk_fn(study: Study, cfg: MCConfig, mesh: Optional[Mesh] = None,
     is needed: samples are independent.
 
     ``compiler_options``: XLA options of the executable; None = the toolkit's
-    (:func:`jaxrobot.sim.compiler_options`), ``{}`` = XLA's defaults.
+    (:func:`jaxrobot.sim.compiler_options`), ``{}`` = none (XLA's defaults, or what
+    ``XLA_FLAGS`` sets).
     """
     opts = sim.compiler_options() if compiler_options is None else (dict(compiler_options) or None)
     batched = jax.vmap(lambda g, s: sample_metrics(study, cfg, g, s), in_axes=(None, 0))
