@@ -67,7 +67,7 @@ Array = Any
 
 # XLA:CPU compile options for closed-loop programs. Its default fusion emitters turn the
 # transposed closed loop into large kernels that recompute shared subexpressions (the
-# small-batch reverse pass runs ≈ 2× slower) and compile 1.1–2× slower; a large-batch
+# small-batch reverse pass runs ≈ 2× slower) and compile up to 2× slower; a large-batch
 # forward rollout runs 1.0–1.07× faster without them (docs/results/performance.md §5.2, §10).
 # Only the CPU backend reads them.
 CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
