@@ -112,3 +112,8 @@ def hlo_program(compiled: Any) -> list:
 
     text = re.sub(r",? metadata=\{[^}]*\}", "", compiled.as_text())
     return [line for line in text.splitlines() if line.startswith(("%", "ENTRY", "  ", "}"))]
+
+
+def lapack_calls(hlo_text: str) -> list:
+    """The lines of a lowered module that call LAPACK or any other custom call (first 160 characters)."""
+    return [line.strip()[:160] for line in hlo_text.splitlines() if "custom_call" in line or "lapack" in line.lower()]

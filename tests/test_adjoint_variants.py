@@ -22,14 +22,14 @@ def _point(robot):
 
 
 def _derivatives(f, w, v, forward: bool):
-    """One compiled call: value, the cotangent w's pullback to (params, state, u, d) and the
-    tangent v's push-forward from the state (random projections of the Jacobians: a wrong
-    rule fails them almost surely, at a fraction of the full Jacobians' compile time)."""
+    """Value, the cotangent w's pullback to (params, state, u, d) and the tangent v's
+    push-forward from the state (random projections of the Jacobians: a wrong rule fails them
+    almost surely). Run eagerly: op-by-op it takes half the time of compiling the programs."""
     def all_of(p, s, u, d):
         val, pull = jax.vjp(f, p, s, u, d)
         push = jax.jvp(lambda s: f(p, s, u, d), (s,), (v,))[1] if forward else None
         return val, pull(w), push
-    return jax.jit(all_of, compiler_options={"xla_cpu_use_fusion_emitters": False})
+    return all_of
 
 
 @pytest.mark.parametrize("robot", ["ups_pu", "rrc"])

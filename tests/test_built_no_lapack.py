@@ -1,7 +1,7 @@
-"""No LAPACK custom call in the built robots' closed loops (the check of tests/test_linalg.py).
+"""No LAPACK custom call in the built robots' closed loops (``helpers.lapack_calls``).
 
 - the Stewart platform's and the Delta's closed loops (tuning problem, scenario S / D,
-  screw route), lowered by tests/test_linalg.py's helper — the Stewart's with its
+  screw route), lowered — the Stewart's with its
   gradient (forward loop and transpose);
 - one step (RK4 + Baumgarte + the Newton projection after it) of the
   Udwadia–Kalaba route of the Delta (S cuts) and of the 3-RRC (C cuts): the leg
@@ -20,18 +20,29 @@ import pytest
 from jaxrobot.robots import descriptions as D
 from jaxrobot.robots import parallel as pr
 from jaxrobot.sim import rk4_step_rolled
-from test_linalg import _closed_loop_hlo
+from helpers import lapack_calls
 
 
-def _bad(text):
-    return [line.strip()[:160] for line in text.splitlines() if "custom_call" in line or "lapack" in line.lower()]
+def _closed_loop_hlo(robot, controller, grad):
+    from jaxrobot.scenarios import SamplerConfig
+    from tuning import problem as P
+
+    pr = P.named_problem(robot, controller, scenario_kwargs=dict(horizon=0.002))
+    batch = P.make_batch(pr, jax.random.PRNGKey(0), 2, SamplerConfig())
+
+    def loss(gains):
+        tr = P.rollout_batch(pr, gains, batch)
+        return jnp.sum(tr.error ** 2)
+
+    fn = jax.grad(loss) if grad else loss
+    return jax.jit(fn).lower(pr.base_gains).as_text()
 
 
 @pytest.mark.parametrize("robot,controller,grad", [("stewart", "hclsmc_observer", True), ("delta", "ctc", False)])
 def test_built_closed_loop_has_no_lapack_custom_call(robot, controller, grad):
     text = _closed_loop_hlo(robot, controller, grad)
     assert "while" in text  # the scan is there
-    assert not _bad(text), f"{robot}/{controller} (grad={grad}): {_bad(text)[:3]}"
+    assert not lapack_calls(text), f"{robot}/{controller} (grad={grad}): {lapack_calls(text)[:3]}"
 
 
 @pytest.mark.parametrize("name", ["delta", "rrc"])
@@ -47,4 +58,4 @@ def test_uk_route_step_has_no_lapack_custom_call(name):
 
     text = jax.jit(jax.vmap(step)).lower(s0[None].repeat(2, 0), jnp.zeros((2, uk.n))).as_text()
     assert "stablehlo" in text
-    assert not _bad(text), f"{name} U-K step: {_bad(text)[:3]}"
+    assert not lapack_calls(text), f"{name} U-K step: {lapack_calls(text)[:3]}"

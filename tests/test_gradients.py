@@ -1,11 +1,13 @@
-"""The tuner's gradient modes (tuning.trainer.value_and_grad) against central
-differences of the same closed-loop loss, on short horizons of scenarios U and R."""
+"""The tuner's gradient modes (tuning.trainer.value_and_grad) against central differences of
+the same closed-loop loss: forward mode on a short horizon of scenario U, reverse mode on one of
+scenario R (tests/test_tuning_cli.py checks that both modes give the same training run); the
+derivative programs call no LAPACK (the check of tests/test_linalg.py::test_the_hlo_check_can_fail)."""
 import jax
 import jax.flatten_util
 import numpy as np
 import pytest
 
-from helpers import directional_derivative
+from helpers import directional_derivative, lapack_calls
 from jaxrobot import robots
 from jaxrobot.scenarios import SamplerConfig
 from tuning import objective, problem as P, trainer, transforms
@@ -24,16 +26,22 @@ def _setup(robot, controller, horizon, batch=2):
     return loss, theta, b, norms
 
 
-# compiling the forward-mode closed loop dominates (≈ 30 s CPU for U, 60 s for R on a 2-core box)
-@pytest.mark.parametrize("robot,controller,horizon", [
-    ("ups_pu", "hclsmc_observer", 0.04),
-    pytest.param("rrc", "nn_tsmc", 0.03, marks=pytest.mark.slow),
+# Compiling the closed loop's derivative dominates (≈ 30 s CPU for U's forward mode on a 2-core
+# box; the 3-RRC's forward mode took 60–85 s). Forward mode is the same jvp for every robot, so
+# scenario U checks it; the 3-RRC is checked in reverse mode, the mode its 135 parameters use.
+@pytest.mark.parametrize("robot,controller,horizon,mode", [
+    ("ups_pu", "hclsmc_observer", 0.04, "forward"),
+    ("rrc", "nn_tsmc", 0.03, "reverse"),
 ])
-def test_forward_mode_gradient_matches_central_differences(robot, controller, horizon):
+def test_gradient_matches_central_differences(robot, controller, horizon, mode):
     loss, theta, batch, norms = _setup(robot, controller, horizon)
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
     f = jax.jit(lambda x: loss(unravel(x), batch, norms)[0])
-    (value, _), g = jax.jit(lambda th: trainer.value_and_grad(loss, "forward")(th, batch, norms))(theta)
+    lowered = jax.jit(lambda th: trainer.value_and_grad(loss, mode)(th, batch, norms)).lower(theta)
+    # the derivative program (the loop and its tangent or transpose) calls no LAPACK (issue #14's hot path)
+    text = lowered.as_text()
+    assert "while" in text and not lapack_calls(text), lapack_calls(text)[:3]
+    (value, _), g = lowered.compile()(theta)
     g = np.asarray(jax.flatten_util.ravel_pytree(g)[0])
     np.testing.assert_allclose(float(value), float(f(flat)), rtol=1e-12)
     assert np.all(np.isfinite(g)) and np.any(g != 0)

@@ -1,6 +1,6 @@
 """jaxrobot.linalg against numpy (random SPD / general matrices), gradients against
-central differences, structural zeros, and the absence of LAPACK custom calls in
-the jitted closed-loop steps of scenarios U and R."""
+central differences, structural zeros, the LAPACK check that tests/test_gradients.py and
+tests/test_built_no_lapack.py apply to the closed loops, and materialise / cos_sin."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import assert_close, central_difference
+from helpers import assert_close, central_difference, lapack_calls
 from jaxrobot import linalg
 
 SIZES = st.integers(min_value=1, max_value=9)
@@ -126,40 +126,16 @@ def test_structural_zeros_drop_out_of_the_trace():
 
 
 # --------------------------------------------------------------------------
-# No LAPACK in the closed loop.
-
-
-def _closed_loop_hlo(robot, controller, grad):
-    from jaxrobot.scenarios import SamplerConfig
-    from tuning import problem as P
-
-    pr = P.named_problem(robot, controller, scenario_kwargs=dict(horizon=0.002))
-    batch = P.make_batch(pr, jax.random.PRNGKey(0), 2, SamplerConfig())
-
-    def loss(gains):
-        tr = P.rollout_batch(pr, gains, batch)
-        return jnp.sum(tr.error ** 2)
-
-    fn = jax.grad(loss) if grad else loss
-    return jax.jit(fn).lower(pr.base_gains).as_text()
-
-
-@pytest.mark.parametrize("robot,controller", [("ups_pu", "hclsmc_observer"), ("rrc", "nn_tsmc")])
-def test_closed_loop_step_has_no_lapack_custom_call(robot, controller):
-    # the gradient's module holds the forward loop and its transpose (a LAPACK solve
-    # in either would show up as a custom call); lowering only, no XLA compile
-    grad = True
-    text = _closed_loop_hlo(robot, controller, grad)
-    assert "while" in text  # the scan is there (the test looks at the real loop)
-    bad = [line.strip()[:160] for line in text.splitlines() if "custom_call" in line or "lapack" in line.lower()]
-    assert not bad, f"{robot}/{controller} (grad={grad}): LAPACK/custom calls in the closed loop: {bad[:3]}"
+# No LAPACK in the closed loop. The closed loops' programs are checked where they are lowered
+# anyway: tests/test_gradients.py (the derivatives of scenarios U and R), tests/test_built_no_lapack.py
+# (Stewart, Delta).
 
 
 def test_the_hlo_check_can_fail():
-    """The same check flags a batched jnp.linalg.solve (so the test above can fail)."""
+    """The check (helpers.lapack_calls) flags a batched jnp.linalg.solve, so the closed-loop checks can fail."""
     f = jax.jit(jax.vmap(jnp.linalg.solve))
     text = f.lower(jnp.eye(3)[None].repeat(2, 0), jnp.ones((2, 3))).as_text()
-    assert any("custom_call" in line for line in text.splitlines())
+    assert lapack_calls(text)
 
 
 # --------------------------------------------------------------------------

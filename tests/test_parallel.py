@@ -10,13 +10,11 @@
 - the closed-form UPS-leg sums agree with the autodiff screw Jacobians;
 - the implicit-function FK gradient matches central differences;
 - bad descriptions and poses raise ValueError naming the problem;
-- the "your own robot" example of docs/robots.md runs and its printed numbers check out.
+- (the "your own robot" example of docs/robots.md is run and checked by tests/test_readme.py).
 """
 from __future__ import annotations
 
 import functools
-import os
-import re
 
 import jax
 import jax.numpy as jnp
@@ -220,26 +218,3 @@ def test_singular_pose_is_refused():
     rb = pr.build(desc._replace(workspace=None))
     with pytest.raises(ValueError, match="singular"):
         rb.check_pose(rb.default_params(), rb.home_y)
-
-
-def _doc_example() -> str:
-    path = os.path.join(os.path.dirname(__file__), "..", "docs", "robots.md")
-    text = open(path).read()
-    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert blocks, "docs/robots.md has no python example"
-    return blocks[0]
-
-
-def test_docs_your_own_robot_example_runs(capsys):
-    scope: dict = {}
-    exec(compile(_doc_example(), "docs/robots.md", "exec"), scope)
-    out = capsys.readouterr().out
-    # the example builds a 3-UPS/PU-like robot, simulates it and differentiates the final
-    # height w.r.t. the platform mass; check the printed gradient by central differences
-    assert "gradient" in out
-    grad = scope["grad"]
-    f = lambda m: scope["height_and_grad"](m)[0]  # the example's compiled function
-    h = 1e-4
-    fd = (f(scope["mass"] + h) - f(scope["mass"] - h)) / (2 * h)
-    assert abs(float(grad) - float(fd)) < 1e-6 * max(1.0, abs(float(fd)))
-    assert float(grad) < 0  # a heavier platform sinks further under the same leg forces

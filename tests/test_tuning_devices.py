@@ -30,7 +30,7 @@ from tuning import objective, problem as P, trainer, transforms
 assert len(jax.devices()) == 2, jax.devices()
 mesh = mc.make_mesh()
 out = {}
-pr = P.named_problem("ups_pu", "ctc", scenario_kwargs=dict(horizon=0.03))
+pr = P.named_problem("linear", "ctc", scenario_kwargs=dict(horizon=0.03))  # the split is robot-blind
 batch = P.make_batch(pr, jax.random.PRNGKey(3), 4, SamplerConfig(mismatch=0.2, noise_std=((1e-4,) * 3, (1e-3,) * 3)))
 assert any(jax.tree_util.tree_leaves(P.shared_mask(batch)))  # shared (1, ...) leaves are replicated, not split
 weights = objective.LossWeights(chatter=0.001, effort=0.01)
