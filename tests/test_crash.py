@@ -203,8 +203,6 @@ def test_monte_carlo_refuses_a_partial_or_foreign_chunk(tmp_path):
 
 
 def test_tuning_survives_sigkill(tmp_path, capsys):
-    from tuning import trainer
-
     rng = random.Random(13)
     env = _env(tmp_path / "xla")
     ref_path, run_path = tmp_path / "ref" / "checkpoint.npz", tmp_path / "run" / "checkpoint.npz"

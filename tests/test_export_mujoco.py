@@ -160,7 +160,7 @@ def test_open_loop_motion_matches(case):
     _, tr2 = bc.free_motion(name, p, y0, v0, u0, 0.0, st["l"][0], H_TOOL / 2, 2 * STEPS)
     rk4 = np.abs(tr - tr2[::2]).max(0)  # the builder's own RK4 error at 1 ms (≈ 16/15 of this)
     dy, dv = np.abs(Y - tr[:, :n]).max(0), np.abs(V - tr[:, n:]).max(0)
-    y_range, v_range = np.ptp(tr[:, :n], 0), np.ptp(tr[:, n:], 0)
+    y_range = np.ptp(tr[:, :n], 0)
     assert np.all(y_range > 1e-3)  # every coordinate moved
     assert np.all(dy <= 2.0 * K * r + 2.0 * rk4[:n]), (dy, K * r)
     assert np.all(dv <= 2.0 * K * rd + 2.0 * rk4[n:]), (dv, K * rd)

@@ -29,7 +29,6 @@ from hypothesis import strategies as st
 from jaxrobot import results, robots
 from jaxrobot.control import registry
 from jaxrobot.control.base import Reference
-from jaxrobot.plant import Plant
 from jaxrobot.robots import linear, rrc, ups_pu
 from jaxrobot.scenarios import sinusoid_reference
 from jaxrobot.sim import SimConfig, check_config, check_simulation, simulate

@@ -9,7 +9,6 @@ import json
 import math
 import os
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ from jaxrobot import robots
 from jaxrobot.control.base import Controller
 from jaxrobot.robots import linear
 from jaxrobot.sim import Actuator
-from pdutil import PDGains, linear_batch, linear_problem
+from pdutil import linear_batch, linear_problem
 from tuning import cli, objective, trainer, transforms
 
 LIMIT = 2.0
