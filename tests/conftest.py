@@ -10,7 +10,8 @@ Many tests compile the same closed loop (a CLI run and its resume, the subproces
 crash and device tests, several files' fixtures): one persistent XLA cache for the run, made
 here in a fresh temporary folder, shared by the xdist workers and the subprocesses through
 JAX_COMPILATION_CACHE_DIR, and removed when the run ends (a cache already set in the
-environment is used and kept). It cut a full run from 18 min 31 s to 15 min 58 s.
+environment is used and kept). It cut a full run from 18 min 31 s to 15 min 58 s (same tree,
+same machine).
 """
 import os
 
