@@ -38,9 +38,14 @@ def test_gradient_matches_central_differences(robot, controller, horizon, mode):
     flat, unravel = jax.flatten_util.ravel_pytree(theta)
     f = jax.jit(lambda x: loss(unravel(x), batch, norms)[0])
     lowered = jax.jit(lambda th: trainer.value_and_grad(loss, mode)(th, batch, norms)).lower(theta)
-    # the derivative program (the loop and its tangent or transpose) calls no LAPACK (issue #14's hot path)
-    text = lowered.as_text()
-    assert "while" in text and not lapack_calls(text), lapack_calls(text)[:3]
+    # the derivative program (the loop and its tangent or transpose) calls no LAPACK (issue #14's hot
+    # path); the reverse-mode program, the tuner's default, is checked for every robot (lowered only)
+    texts = {mode: lowered.as_text()}
+    if mode != "reverse":
+        texts["reverse"] = jax.jit(lambda th: trainer.value_and_grad(loss, "reverse")(th, batch, norms)).lower(
+            theta).as_text()
+    for m, text in texts.items():
+        assert "while" in text and not lapack_calls(text), (m, lapack_calls(text)[:3])
     (value, _), g = lowered.compile()(theta)
     g = np.asarray(jax.flatten_util.ravel_pytree(g)[0])
     np.testing.assert_allclose(float(value), float(f(flat)), rtol=1e-12)
