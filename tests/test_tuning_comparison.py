@@ -75,6 +75,27 @@ def test_every_method_respects_the_budget_and_keeps_the_training_best(method):
         assert rec.counts["evaluations"] == 100 // 4
 
 
+def test_gradient_first_step_is_the_linf_steepest_descent():
+    # the first trial (no curvature pairs yet) moves EVERY free variable by σ against its gradient's
+    # sign, however unequal the gradient's components (regression: −g·σ/max|g| moved the small
+    # components by ≪ σ where one stiff penalty dominated g, and the L-BFGS scaling kept them small)
+    scale = np.array([1e3, 1.0, 1e-3])  # a stiff and two soft directions
+    a = np.array([0.5, -0.5, 0.5])
+    f = lambda x: float(np.sum(scale * (np.asarray(x) - a) ** 2))
+    trials = []
+
+    def one(x):
+        trials.append(np.array(x))
+        return f(x), 0
+
+    x0, lo, hi = np.zeros(3), np.full(3, -1.0), np.full(3, 1.0)
+    rec = M.Recorder(3 * 1.0 + 1, 1, 1.0, x0, f(x0), lambda X: (np.array([f(x) for x in X]), np.zeros(len(X))),
+                     one, lambda x: ((f(x), 0), 2 * scale * (x - a)))
+    M.gradient(rec, lo, hi, 0, sigma=0.3)
+    np.testing.assert_allclose(trials[0], x0 - 0.3 * np.sign(2 * scale * (x0 - a)), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(trials[0], [0.3, -0.3, 0.3], atol=1e-15)
+
+
 def test_gradient_restarts_where_the_line_search_fails_instead_of_stopping_with_budget_left():
     # f = |x − a|², but for x0 > 0.2 the oracle's gradient points uphill (as a gradient through a
     # chaotic or kinked closed loop can): the Armijo search fails along every direction it

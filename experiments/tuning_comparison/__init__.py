@@ -18,8 +18,9 @@ Methods (:mod:`.methods`):
   loss: direction ``d = −H g`` (two-loop recursion, memory 10, on the free variables: those
   not at a bound the gradient pushes against), trial steps ``t = 1, ½, ¼, …`` until
   ``f(P(θ + t d)) ≤ f(θ) + 10⁻⁴ gᵀ(P(θ + t d) − θ)``. No learning rate: L-BFGS's step 1 is
-  scaled by the measured curvature ``sᵀy / yᵀy``; only the first step (no curvature yet) is
-  scaled so that its largest component is σ (the black-box methods' initial search scale),
+  scaled by the measured curvature ``sᵀy / yᵀy``; the first step (no curvature yet, and after
+  a reset of the memory) is the steepest descent of the trust region ``|Δθ|∞ ≤ σ``,
+  ``d = −σ sign(g)`` on the free variables (σ: the black-box methods' initial search scale),
   and every step is capped at ``|Δθ|∞ ≤ 1`` (a factor e on a log variable). Each line-search
   trial is a forward evaluation of the batch; each accepted point costs a value-and-gradient.
   Where the search fails along the steepest descent too (a kink of the piecewise-smooth loss,

@@ -173,8 +173,14 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
                 if d is not None:
                     d = np.where(held, 0.0, d)
                 if d is None or gf @ d >= 0:
+                    # no curvature yet: the steepest descent of the ℓ∞ trust region |Δθ|∞ ≤ σ (every
+                    # free variable moves by σ, as the black-box methods' samples do). The ℓ2
+                    # direction −g·σ/max|g| moved most variables by far less than σ: the peak-demand
+                    # penalty dominates g, and L-BFGS's scaling then kept the steps small
+                    # (development seeds 100-104: training loss at 1000 rollouts 1.07-1.17
+                    # against 1.11-1.37, docs/results/tuning_comparison.md)
                     pairs = []
-                    d = -gf * (sigma / np.max(np.abs(gf)))
+                    d = -np.sign(gf) * sigma
                 d = d * min(1.0, max_step / np.max(np.abs(d)))
                 x_new = _armijo(rec, x, f, g, d, lo, hi, c1, max_trials, info)
                 if x_new is None and pairs:  # retry along the steepest descent
