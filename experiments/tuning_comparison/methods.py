@@ -176,7 +176,7 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
                     # no curvature yet: the steepest descent of the ℓ∞ trust region |Δθ|∞ ≤ σ (every
                     # free variable moves by σ, as the black-box methods' samples do). The ℓ2
                     # direction −g·σ/max|g| moved most variables by far less than σ: the peak-demand
-                    # penalty dominates g, and L-BFGS's scaling then kept the steps small
+                    # penalty dominates g, and the L-BFGS steps after it stayed short
                     # (3UPS/PU, development seeds 100-104: training loss at 1000 rollouts
                     # 1.07-1.17 against 1.11-1.37; slower on the 135-parameter 3-RRC problem:
                     # docs/results/tuning_comparison.md)

@@ -91,8 +91,8 @@ than the CLI's (4–5 s) for cost; they are stated per problem.
 Methods: `gradient` = projected L-BFGS (memory 10, free variables only) with an Armijo backtracking line
 search on the training loss (no learning rate to sweep: step 1 along the curvature-scaled quasi-Newton
 direction, halved until the sufficient-decrease test holds; the first step, and the first after a reset
-of the memory, is the steepest descent of the box |Δθ|∞ ≤ σ = 0.3, −σ·sign(g), every step capped at |Δθ|∞ ≤ 1; where the search fails along the steepest descent
-too — a kink of the piecewise-smooth loss — it restarts from the incumbent perturbed by 0.3σ·N(0, I),
+of the memory, is the steepest descent of the box |Δθ|∞ ≤ σ = 0.3, −σ·sign(g); every step capped at
+|Δθ|∞ ≤ 1; where the search fails along the steepest descent too — a kink of the piecewise-smooth loss — it restarts from the incumbent perturbed by 0.3σ·N(0, I),
 the scale halved after every restart that found nothing, instead of stopping with budget left); `cma_es` = `cma` with σ0 = 0.3 and its default
 population, one vmapped call per generation; `random_search` = P(σ·N(0, I)) around the start in the same
 chunks; `tpe` = Optuna's multivariate TPE with a constant liar in the box |θ| ≤ 1 (clipped to the bounds),
