@@ -89,7 +89,7 @@ def test_gradient_first_step_is_the_linf_steepest_descent():
         return f(x), 0
 
     x0, lo, hi = np.zeros(3), np.full(3, -1.0), np.full(3, 1.0)
-    rec = M.Recorder(3 * 1.0 + 1, 1, 1.0, x0, f(x0), lambda X: (np.array([f(x) for x in X]), np.zeros(len(X))),
+    rec = M.Recorder(4, 1, 1.0, x0, f(x0), lambda X: (np.array([f(x) for x in X]), np.zeros(len(X))),
                      one, lambda x: ((f(x), 0), 2 * scale * (x - a)))
     M.gradient(rec, lo, hi, 0, sigma=0.3)
     np.testing.assert_allclose(trials[0], x0 - 0.3 * np.sign(2 * scale * (x0 - a)), rtol=0, atol=1e-15)
