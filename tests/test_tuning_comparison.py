@@ -96,58 +96,6 @@ def test_gradient_first_step_is_the_linf_steepest_descent():
     np.testing.assert_allclose(trials[0], [0.3, -0.3, 0.3], atol=1e-15)
 
 
-def test_gradient_line_search_extrapolates_a_unit_step_that_is_too_short():
-    # f = |x − a|² with a far along the first step's direction: the unit step σ·sign(−g) passes at
-    # once, so the search doubles it (0.3 → 0.6; 1.2 would pass the |Δθ|∞ ≤ 1 cap) and keeps the
-    # lower point (regression: unit steps shortened by the stiffest curvature pair were accepted
-    # as they were). With expand=False the same first iteration ends at the unit step.
-    a = np.array([2.0, -2.0])
-    f = lambda x: float(np.sum((np.asarray(x) - a) ** 2))
-    firsts = {}
-    for expand in (True, False):
-        trials = []
-
-        def one(x):
-            trials.append(np.array(x))
-            return f(x), 0
-
-        x0, lo, hi = np.zeros(2), np.full(2, -3.0), np.full(2, 3.0)
-        rec = M.Recorder(3, 1, 1.0, x0, f(x0), None, one, lambda x: ((f(x), 0), 2 * (x - a)))
-        info = {}
-        M.gradient(rec, lo, hi, 0, sigma=0.3, expand=expand, info=info)  # budget: gradient + 2 trials
-        firsts[expand] = (trials, rec.best_x, info)
-    trials, best, info = firsts[True]
-    np.testing.assert_allclose(trials, [[0.3, -0.3], [0.6, -0.6]], atol=1e-15)
-    np.testing.assert_allclose(best, [0.6, -0.6], atol=1e-15)
-    assert info["expansions"] == 1
-    trials, best, info = firsts[False]
-    np.testing.assert_allclose(trials, [[0.3, -0.3]], atol=1e-15)  # then the gradient there spends the budget
-    np.testing.assert_allclose(best, [0.3, -0.3], atol=1e-15)
-    assert info["expansions"] == 0
-
-
-def test_gradient_extrapolation_stops_where_the_loss_rises_and_at_the_box():
-    # a = 0.45: the unit step 0.3 passes, 0.6 is higher than 0.3 → the search keeps 0.3 after one
-    # extrapolation trial. On a box edge at 0.5 the doubled trial would be the projected 0.5.
-    f = lambda x: float(np.sum((np.asarray(x) - 0.45) ** 2))
-    trials = []
-
-    def one(x):
-        trials.append(np.array(x))
-        return f(x), 0
-
-    rec = M.Recorder(3, 1, 1.0, np.zeros(1), f(np.zeros(1)), None, one, lambda x: ((f(x), 0), 2 * (x - 0.45)))
-    M.gradient(rec, np.full(1, -1.0), np.full(1, 1.0), 0, sigma=0.3)
-    np.testing.assert_allclose(np.ravel(trials), [0.3, 0.6], atol=1e-15)
-    assert rec.best_x[0] == pytest.approx(0.3, abs=1e-15)
-    # the projection stops the ray: at the upper bound 0.3 the doubled point is the same point
-    trials.clear()
-    rec = M.Recorder(3, 1, 1.0, np.zeros(1), f(np.zeros(1)), None, one, lambda x: ((f(x), 0), 2 * (x - 0.45)))
-    info = {}
-    M.gradient(rec, np.full(1, -1.0), np.full(1, 0.3), 0, sigma=0.3, info=info)
-    assert np.ravel(trials)[0] == pytest.approx(0.3, abs=1e-15) and info["expansions"] == 0
-
-
 def test_gradient_restarts_where_the_line_search_fails_instead_of_stopping_with_budget_left():
     # f = |x − a|², but for x0 > 0.2 the oracle's gradient points uphill (as a gradient through a
     # chaotic or kinked closed loop can): the Armijo search fails along every direction it

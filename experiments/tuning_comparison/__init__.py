@@ -21,10 +21,8 @@ Methods (:mod:`.methods`):
   scaled by the measured curvature ``sᵀy / yᵀy``; the first step (no curvature yet, and after
   a reset of the memory) is the steepest descent of the trust region ``|Δθ|∞ ≤ σ``,
   ``d = −σ sign(g)`` on the free variables (σ: the black-box methods' initial search scale),
-  and every step is capped at ``|Δθ|∞ ≤ 1`` (a factor e on a log variable). Where the full
-  step passes at the first trial the search extrapolates: ``t = 2, 4, …`` (within the cap),
-  kept while each doubling lowers the loss. Each line-search trial is a forward evaluation of
-  the batch; each accepted point costs a value-and-gradient.
+  and every step is capped at ``|Δθ|∞ ≤ 1`` (a factor e on a log variable). Each line-search
+  trial is a forward evaluation of the batch; each accepted point costs a value-and-gradient.
   Where the search fails along the steepest descent too (a kink of the piecewise-smooth loss,
   or a gradient that does not predict the loss), it restarts from the incumbent perturbed by
   ``0.3 σ · N(0, I)`` with an empty memory (the scale halves after every restart that found no

@@ -124,32 +124,15 @@ def _two_loop(g, pairs):
     return -q
 
 
-def _armijo(rec: Recorder, x, f, g, d, lo, hi, c1: float, max_trials: int, info: dict,
-            expand_to: float = 0.0):
+def _armijo(rec: Recorder, x, f, g, d, lo, hi, c1: float, max_trials: int, info: dict):
     """Backtracking along ``d`` (t = 1, ½, ¼, …; projected): the first point with
-    ``f(P(x + t d)) ≤ f + c1 gᵀ(P(x + t d) − x)``, or None after ``max_trials`` trials.
-
-    Where the full step t = 1 passes at the first trial and ``expand_to`` > 0, the search
-    extrapolates (t = 2, 4, …, while |t d|∞ ≤ ``expand_to`` and the projected point moves) and
-    keeps the lowest point as long as each doubling lowers the loss further: the bracketing phase
-    of a line search, on function values only (a trial costs B, a gradient r·B).
-    """
+    ``f(P(x + t d)) ≤ f + c1 gᵀ(P(x + t d) − x)``, or None after ``max_trials`` trials."""
     t = 1.0
-    for k in range(max_trials):
+    for _ in range(max_trials):
         x_new = _clip(x + t * d, lo, hi)
         f_new = rec.one(x_new)
         info["line_search_trials"] += 1
         if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
-            while k == 0 and np.max(np.abs(2 * t * d)) <= expand_to * (1 + 1e-12):
-                x_try = _clip(x + 2 * t * d, lo, hi)
-                if np.array_equal(x_try, x_new):  # the projection stops the ray
-                    break
-                f_try = rec.one(x_try)
-                info["line_search_trials"] += 1
-                info["expansions"] = info.get("expansions", 0) + 1
-                if not (np.isfinite(f_try) and f_try < f_new):
-                    break
-                x_new, f_new, t = x_try, f_try, 2 * t
             return x_new
         t *= 0.5
     return None
@@ -157,7 +140,7 @@ def _armijo(rec: Recorder, x, f, g, d, lo, hi, c1: float, max_trials: int, info:
 
 def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int = 10, c1: float = 1e-4,
              max_step: float = 1.0, max_trials: int = 12, restart_scale: float = 0.3, max_restarts: int = 1000,
-             expand: bool = True, info: Optional[dict] = None) -> None:
+             info: Optional[dict] = None) -> None:
     """Projected L-BFGS with Armijo backtracking on the training loss (see the package docstring).
 
     Active set: a variable at a bound whose negative gradient points out of the box is held
@@ -169,12 +152,10 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
     RESTARTS from the incumbent perturbed by ``restart_scale · σ · N(0, I)`` (projected; a
     new value-and-gradient, an empty memory; the scale halves with every restart that does
     not find a new incumbent, and resets when one does) instead of stopping with budget left.
-    ``max_restarts = 0`` is the plain method (it stops there). ``expand`` lets a unit step
-    accepted at its first trial extrapolate up to ``max_step`` (:func:`_armijo`); ``False`` is the
-    rule of result-file version 3.
+    ``max_restarts = 0`` is the plain method (it stops there).
     """
     info = info if info is not None else {}
-    info.update(iterations=0, line_search_trials=0, expansions=0, resets=0, restarts=0, stop="budget")
+    info.update(iterations=0, line_search_trials=0, resets=0, restarts=0, stop="budget")
     eps = 1e-12
     rng = np.random.default_rng(seed + 7)
     x = _clip(rec.best_x.copy(), lo, hi)
@@ -202,13 +183,7 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
                     pairs = []
                     d = -np.sign(gf) * sigma
                 d = d * min(1.0, max_step / np.max(np.abs(d)))
-                # a unit step accepted at once may be short: the curvature pairs of the kinked
-                # peak-demand penalty scale every direction by the stiffest one (3UPS/PU,
-                # development seeds 100-104: rollouts to within 10 % of the best training loss by
-                # 2000, median 912 with the extrapolation against 1144 without it;
-                # docs/results/tuning_comparison.md)
-                x_new = _armijo(rec, x, f, g, d, lo, hi, c1, max_trials, info,
-                                expand_to=max_step if expand else 0.0)
+                x_new = _armijo(rec, x, f, g, d, lo, hi, c1, max_trials, info)
                 if x_new is None and pairs:  # retry along the steepest descent
                     pairs = []
                     info["resets"] += 1

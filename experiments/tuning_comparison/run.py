@@ -22,7 +22,7 @@ from tuning import argtypes as at
 DEFAULT_PROBLEM = "ups_pu_hclsmc_observer"
 FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc", "rrc_nn_tsmc_rates")
 READ_OFFS = (400, 2000, 8000)
-VERSION = 4  # bump when a method's rules change: older result files are then recomputed
+VERSION = 3  # bump when a method's rules change: older result files are then recomputed
 
 
 def build_parser() -> argparse.ArgumentParser:

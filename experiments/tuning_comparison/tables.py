@@ -57,10 +57,8 @@ def problem_table(name: str, p: dict, read_offs) -> str:
         it = [i.get("iterations", 0) for i in info]
         tr = [i.get("line_search_trials", 0) for i in info]
         rs = [i.get("restarts", 0) for i in info]
-        ex = [i.get("expansions", 0) for i in info]
         lines += [f"The gradient tuner afforded {min(it)}–{max(it)} L-BFGS iterations per seed "
-                  f"({min(tr)}–{max(tr)} line-search trials of which {min(ex)}–{max(ex)} extrapolations, "
-                  f"{min(rs)}–{max(rs)} restarts; stops: "
+                  f"({min(tr)}–{max(tr)} line-search trials, {min(rs)}–{max(rs)} restarts; stops: "
                   f"{', '.join(sorted({i.get('stop', '?') for i in info}))})."]
     if cf:
         lines += [f"Re-costed at r = {cf['ratio']:g} (the issue's target; same iterates): rollouts to 10 % "
@@ -94,7 +92,7 @@ Methods: `gradient` = projected L-BFGS (memory 10, free variables only) with an 
 search on the training loss (no learning rate to sweep: step 1 along the curvature-scaled quasi-Newton
 direction, halved until the sufficient-decrease test holds; the first step, and the first after a reset
 of the memory, is the steepest descent of the box |Δθ|∞ ≤ σ = 0.3, −σ·sign(g); every step capped at
-|Δθ|∞ ≤ 1; a step accepted at its first trial is doubled, within the cap, while the loss keeps falling; where the search fails along the steepest descent too — a kink of the piecewise-smooth loss — it restarts from the incumbent perturbed by 0.3σ·N(0, I),
+|Δθ|∞ ≤ 1; where the search fails along the steepest descent too — a kink of the piecewise-smooth loss — it restarts from the incumbent perturbed by 0.3σ·N(0, I),
 the scale halved after every restart that found nothing, instead of stopping with budget left); `cma_es` = `cma` with σ0 = 0.3 and its default
 population, one vmapped call per generation; `random_search` = P(σ·N(0, I)) around the start in the same
 chunks; `tpe` = Optuna's multivariate TPE with a constant liar in the box |θ| ≤ 1 (clipped to the bounds),
