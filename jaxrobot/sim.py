@@ -29,11 +29,12 @@ for an ideal, unlimited drive. Clipping is exact (``u`` unchanged while inside
 the limits), so a run that never reaches a limit is bit-identical to one
 without limits.
 
-Divergence never raises inside ``jit``: a sample whose state becomes
-non-finite (or leaves ``|state| < bound``) is frozen at its last good state,
-its input is zeroed, and the trajectory carries ``diverged`` and
+Divergence never raises inside ``jit``: a sample whose state or demanded input
+becomes non-finite (or whose state leaves ``|state| < bound``) is frozen at its
+last good state, its input is zeroed (in the record too, from the failing step
+on, with the controller's ``info``), and the trajectory carries ``diverged`` and
 ``t_diverged`` (``inf`` when it never diverged). This keeps one bad member of a
-``vmap`` batch from poisoning the rest.
+``vmap`` batch from poisoning the rest: every recorded array stays finite.
 
 Reverse mode over long horizons: ``remat="step"`` checkpoints every scan step
 (stores one carry per step, recomputes the RK4 internals); ``remat="segment"``
@@ -320,9 +321,16 @@ def simulate(
         with jax.named_scope("record"):
             y, yd = plant.output(plant_params, state)
             d_t = disturbance(t)
+            # from the step a sample fails on, its record is the frozen robot's: zero input and zero
+            # controller info. A controller that overflows at a finite state (a gain pushed to e^16)
+            # returned a non-finite demand, and the loss of the whole batch was NaN instead of
+            # counting the failure (3UPS/PU, tuning_comparison seed 3, a held-out rollout)
+            u_rec = jnp.where(ok_new, u, jnp.zeros_like(u))
+            u_dem_rec = jnp.where(ok_new, u_dem, jnp.zeros_like(u_dem))
+            info_rec = jax.tree_util.tree_map(lambda a: jnp.where(ok_new, a, jnp.zeros_like(a)), info)
             record = dict(
-                t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u, d=d_t, info=info,
-                extras=plant.extras(plant_params, state, u, d_t), u_demand=u_dem, saturated=jnp.any(sat),
+                t=t, state=state, y=y, yd=yd, ref=obs.ref, u=u_rec, d=d_t, info=info_rec,
+                extras=plant.extras(plant_params, state, u_rec, d_t), u_demand=u_dem_rec, saturated=jnp.any(sat),
             )
         with jax.named_scope("health"):
             # issue #16: plant health flags (no gradient: comparisons of the true state)

@@ -10,6 +10,7 @@ from jaxrobot.robots import linear
 from jaxrobot.scenarios import harmonic_disturbance, sinusoid_reference
 from jaxrobot.sim import SimConfig, check_simulation, rk4_step, rk4_step_rolled, simulate
 from helpers import assert_close, central_difference
+from jaxrobot.control.base import Controller
 from pdutil import PD, PDGains, zero_reference
 
 
@@ -180,6 +181,34 @@ def test_divergence_is_flagged_per_sample_without_poisoning_the_batch():
     # The loss gradient of the stable sample stays finite.
     gfun = jax.grad(lambda g: jnp.sum(simulate(linear.plant, PD, g, params, params, jnp.array([0.1, 0.0]), ZERO, None, cfg).state ** 2))
     assert np.all(np.isfinite(gfun(PDGains(gains.kp[0], gains.kd[0])).kp))
+
+
+def test_controller_overflow_at_a_finite_state_is_a_flagged_failure_with_finite_records():
+    # regression: a controller whose demand overflows while the state is still finite (a gain
+    # pushed to e^16 by a tuner) left its non-finite u, u_demand and info in the record of the
+    # failing step, and every loss over the batch was NaN instead of counting the failure
+    def step(gains, state, obs, model_fn, dt):
+        e = obs.y - obs.ref.y
+        u = -gains.kp * jnp.sinh(gains.kd * e)  # sinh(1e4 · 0.1) = inf for the second sample
+        return u, state, {"s": u}
+
+    ctrl = Controller(init=lambda gains, obs, model_fn: (), step=step)
+    params = linear.default_params(n=1)
+    cfg = SimConfig(dt=0.01, horizon=0.5)
+    gains = PDGains(jnp.array([[20.0], [20.0]]), jnp.array([[1.0], [1e4]]))
+    tr = jax.vmap(lambda g: simulate(linear.plant, ctrl, g, params, params, jnp.array([0.1, 0.0]), ZERO, None, cfg))(gains)
+    assert not bool(tr.diverged[0]) and bool(tr.diverged[1])
+    assert float(tr.t_diverged[1]) == pytest.approx(0.01)  # the first step's demand is inf
+    for name in ("state", "u", "u_demand", "error"):
+        assert np.all(np.isfinite(getattr(tr, name))), name
+    assert np.all(np.isfinite(tr.info["s"]))
+    assert np.all(tr.u[1] == 0.0) and np.all(tr.u_demand[1] == 0.0)  # the frozen robot's input
+    np.testing.assert_array_equal(tr.state[1], np.broadcast_to([0.1, 0.0], tr.state[1].shape))
+    # the good sample is untouched: bit-identical to a run without the failing one
+    alone = simulate(linear.plant, ctrl, PDGains(gains.kp[0], gains.kd[0]), params, params,
+                     jnp.array([0.1, 0.0]), ZERO, None, cfg)
+    np.testing.assert_array_equal(tr.u[0], alone.u)
+    assert np.isfinite(float(jnp.mean(tr.u ** 2) + jnp.mean(tr.error ** 2)))
 
 
 def test_noise_enters_the_measurement():

@@ -160,7 +160,13 @@ def test_nonfinite_gradients_counted_as_skipped_then_applied():
                                        cfg, progress=False)
     assert (state.skipped, state.nonfinite_applied) == (5, 3)
     assert float(gains.kp[0]) == 3.0  # the best iterate is the finite start, not a NaN one
-    assert math.isnan(state.history[-1])
+    assert math.isnan(float(np.ravel(state.theta["kp"])[0]))  # the applied NaN update
+    # at NaN gains every rollout fails at its first step and is counted as diverged: the loss is the
+    # failure penalties, finite (before the simulator zeroed a failing step's record it was NaN)
+    loss = trainer.make_loss(_nan_grad_problem(), objective.LossWeights(), cfg)
+    value, terms = loss(state.theta, linear_batch(), {k: 1.0 for k in objective.TERMS})
+    assert np.all(np.asarray(terms["diverged"]) == 1.0)
+    assert math.isfinite(state.history[-1]) and state.history[-1] == pytest.approx(float(value), rel=1e-12)
 
 
 def test_grad_mode_forward_gives_the_reverse_run_and_is_recorded(first_run, tmp_path):
