@@ -168,6 +168,10 @@ def test_reported_heldout_is_the_training_selected_incumbents_not_the_lowest_hel
     c = M.heldout_curve(rec.trail, lambda X: np.sum((np.asarray(X) - b) ** 2, axis=1), 3)
     assert [h for _, _, h in c] == pytest.approx([np.sum((x - b) ** 2) for _, _, x in rec.trail])
     assert M.value_at(c, 40) == pytest.approx(4.0, rel=1e-6) and c[0][2] == 1.0  # worse than the start
+    # the held-out failures of each incumbent come back beside the curve (x > 0.5 "diverges" here)
+    c2, div = M.heldout_curve(rec.trail, lambda X: (np.sum((np.asarray(X) - b) ** 2, axis=1),
+                                                   (np.asarray(X)[:, 0] > 0.5).astype(int)), 3, with_diverged=True)
+    assert c2 == c and div == [int(x[0] > 0.5) for _, _, x in rec.trail] and 0 < sum(div) < len(div)
 
 
 def test_tpe_cap_on_high_dimensional_problems_is_reported_as_not_run():
@@ -248,6 +252,9 @@ def test_main_writes_the_metrics_layout_and_resume_skips_finished_runs(tmp_path,
         for curve in p["curves"][meth]:
             assert curve[-1][0] <= 60 and curve[0][0] == 0
         assert len(p["failures"][meth]["evaluations"]) == 2
+        fl = p["failures"][meth]
+        assert all(0 <= d <= n for d, n in zip(fl["heldout_diverged"], fl["heldout_incumbents"]))
+        assert fl["heldout_incumbents"] == [len(c) for c in p["curves"][meth]]
     assert len(p["gradient_cost"]["ratio_per_seed"]) == 2
     assert os.path.exists(out / "loss_vs_rollouts_tiny_linear.png") and os.path.exists(out / "table.md")
     assert len(os.listdir(out / "runs" / "tiny_linear")) == 2 * len(methods)

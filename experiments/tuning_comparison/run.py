@@ -22,7 +22,7 @@ from tuning import argtypes as at
 DEFAULT_PROBLEM = "ups_pu_hclsmc_observer"
 FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc", "rrc_nn_tsmc_rates")
 READ_OFFS = (400, 2000, 8000)
-VERSION = 3  # bump when a method's rules change: older result files are then recomputed
+VERSION = 4  # bump when a method's rules change: older result files are then recomputed
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -159,12 +159,15 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
         kw["chunk"] = chunk
     M.METHODS[method](rec, comp.lo, comp.hi, seed, **kw)
     run_s = time.perf_counter() - t0
-    curve = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n)[0], chunk)
+    curve, heldout_diverged = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n),
+                                              chunk, with_diverged=True)
     log(f"    {method:13s} spent {rec.cost:7.0f}/{budget:g}: training {ctx.f0:.4g} -> {rec.best_f:.4g}, "
         f"held-out {curve[0][2]:.4g} -> {curve[-1][2]:.4g}; {len(rec.trail) - 1} incumbents, "
         f"{rec.counts['evaluations']} evaluations, {rec.counts['gradients']} gradients, "
         f"{rec.counts['diverged']} with a diverged rollout, {rec.counts['nonfinite']} non-finite; {run_s:.0f} s")
-    return dict(budget=budget, curve=curve, trail_counts=rec.trail_counts, spent=rec.cost, counts=rec.counts, info=info, run_s=run_s,
+    counts = dict(rec.counts, heldout_incumbents=len(curve), heldout_diverged=sum(k > 0 for k in heldout_diverged))
+    return dict(budget=budget, curve=curve, heldout_diverged=heldout_diverged, trail_counts=rec.trail_counts,
+                spent=rec.cost, counts=counts, info=info, run_s=run_s,
                 ratio=ctx.timing["ratio"] if method in M.GRADIENT_METHODS else None,
                 timing=ctx.timing if method in M.GRADIENT_METHODS else None,
                 x_best=rec.best_x.tolist())
