@@ -322,9 +322,9 @@ def simulate(
             y, yd = plant.output(plant_params, state)
             d_t = disturbance(t)
             # from the step a sample fails on, its record is the frozen robot's: zero input and zero
-            # controller info. A controller that overflows at a finite state (a gain pushed to e^16)
-            # returned a non-finite demand, and the loss of the whole batch was NaN instead of
-            # counting the failure (3UPS/PU, tuning_comparison seed 3, a held-out rollout)
+            # controller info. A controller that overflows at a finite state (a tuner's log-gain at
+            # +16 on a 3UPS/PU held-out rollout) left a non-finite demand in the record, and the loss
+            # of the whole batch was NaN instead of counting the failure
             u_rec = jnp.where(ok_new, u, jnp.zeros_like(u))
             u_dem_rec = jnp.where(ok_new, u_dem, jnp.zeros_like(u_dem))
             info_rec = jax.tree_util.tree_map(lambda a: jnp.where(ok_new, a, jnp.zeros_like(a)), info)

@@ -165,13 +165,12 @@ def test_reported_heldout_is_the_training_selected_incumbents_not_the_lowest_hel
     many, one, vg = _oracles(a, [])
     rec = M.Recorder(40, 1, 1.0, np.zeros(1), 1.0, many, one, vg)
     M.gradient(rec, np.full(1, -5.0), np.full(1, 5.0), 0)
-    c = M.heldout_curve(rec.trail, lambda X: np.sum((np.asarray(X) - b) ** 2, axis=1), 3)
+    # the held-out failures of each incumbent come back beside the curve (x > 0.5 "diverges" here)
+    c, div = M.heldout_curve(rec.trail, lambda X: (np.sum((np.asarray(X) - b) ** 2, axis=1),
+                                                  (np.asarray(X)[:, 0] > 0.5).astype(int)), 3)
     assert [h for _, _, h in c] == pytest.approx([np.sum((x - b) ** 2) for _, _, x in rec.trail])
     assert M.value_at(c, 40) == pytest.approx(4.0, rel=1e-6) and c[0][2] == 1.0  # worse than the start
-    # the held-out failures of each incumbent come back beside the curve (x > 0.5 "diverges" here)
-    c2, div = M.heldout_curve(rec.trail, lambda X: (np.sum((np.asarray(X) - b) ** 2, axis=1),
-                                                   (np.asarray(X)[:, 0] > 0.5).astype(int)), 3, with_diverged=True)
-    assert c2 == c and div == [int(x[0] > 0.5) for _, _, x in rec.trail] and 0 < sum(div) < len(div)
+    assert div == [int(x[0] > 0.5) for _, _, x in rec.trail] and 0 < sum(div) < len(div)
 
 
 def test_tpe_cap_on_high_dimensional_problems_is_reported_as_not_run():

@@ -322,24 +322,21 @@ NEEDS = {"cma_es": "cma", "tpe": "optuna"}  # optional packages
 # Read-offs.
 
 
-def heldout_curve(trail, heldout_many: Callable, chunk: int, with_diverged: bool = False):
-    """``[(cost, training loss, held-out loss), ...]`` of an incumbent trail; the held-out losses
-    by ``heldout_many(X (chunk, P)) -> losses`` in calls of ``chunk`` rows (padded).
-
-    ``with_diverged``: ``heldout_many`` returns ``(losses, n_diverged)`` and the result is
-    ``(curve, diverged)`` with ``diverged[i]`` the held-out rollouts of incumbent i that diverged
-    (a failure the loss counts through its penalties, listed so the tables can count it too)."""
+def heldout_curve(trail, heldout_many: Callable, chunk: int):
+    """``(curve, diverged)`` of an incumbent trail: ``curve = [(cost, training loss, held-out loss),
+    ...]`` and ``diverged[i]`` the held-out rollouts of incumbent i that diverged (a failure the loss
+    counts through its penalties, listed so the tables count it too), by ``heldout_many(X (chunk, P))
+    -> (losses, n_diverged)`` in calls of ``chunk`` rows (padded)."""
     xs = np.array([x for _, _, x in trail])
     out, n_div = np.empty(len(xs)), np.zeros(len(xs), dtype=int)
     for i in range(0, len(xs), chunk):
         part = xs[i:i + chunk]
         pad = np.concatenate([part, np.repeat(part[-1:], chunk - len(part), axis=0)])
-        res = heldout_many(pad)
-        f, d = res if with_diverged else (res, np.zeros(len(pad)))
+        f, d = heldout_many(pad)
         out[i:i + len(part)] = np.asarray(f, dtype=float)[:len(part)]
         n_div[i:i + len(part)] = np.asarray(d)[:len(part)]
     curve = [(float(c), float(f), float(h)) for (c, f, _), h in zip(trail, out)]
-    return (curve, [int(k) for k in n_div]) if with_diverged else curve
+    return curve, [int(k) for k in n_div]
 
 
 def value_at(curve, budget: float) -> float:

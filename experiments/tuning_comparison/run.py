@@ -159,8 +159,7 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
         kw["chunk"] = chunk
     M.METHODS[method](rec, comp.lo, comp.hi, seed, **kw)
     run_s = time.perf_counter() - t0
-    curve, heldout_diverged = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n),
-                                              chunk, with_diverged=True)
+    curve, heldout_diverged = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n), chunk)
     log(f"    {method:13s} spent {rec.cost:7.0f}/{budget:g}: training {ctx.f0:.4g} -> {rec.best_f:.4g}, "
         f"held-out {curve[0][2]:.4g} -> {curve[-1][2]:.4g}; {len(rec.trail) - 1} incumbents, "
         f"{rec.counts['evaluations']} evaluations, {rec.counts['gradients']} gradients, "
