@@ -45,8 +45,8 @@ def problem_table(name: str, p: dict, read_offs) -> str:
         f"{m}: {sum(v['evaluations'])} evaluations, {sum(v['diverged'])} with a diverged rollout, "
         f"{sum(v['nonfinite'])} non-finite" + (f", {sum(v['nonfinite_gradients'])} non-finite gradients"
                                                if sum(v['gradients']) else "")
-        + (f"; held out: {sum(v['heldout_diverged'])} of {sum(v['heldout_incumbents'])} incumbents with a "
-           f"diverged rollout" if "heldout_diverged" in v else "")
+        + f"; held out: {sum(v['heldout_diverged'])} of {sum(v['heldout_incumbents'])} incumbents with a "
+          f"diverged rollout"
         for m, v in fails.items()) + ".", ""]
     if g:
         lines += [f"Goal (gradient within 10 % with ≤ {g['required_fraction_of_cma_es']:.2g} × CMA-ES's rollouts): "
