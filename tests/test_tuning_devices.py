@@ -135,3 +135,6 @@ def test_cli_and_benchmark_on_two_devices_record_them_and_refuse_a_batch_they_do
         ("forward", "one", 1), ("grad", "one", 1), ("forward", "split", 2), ("grad", "split", 2)}
     for r in rows:
         assert r["ratio_wall_min"] > 0 and (r["what"] == "grad" or r["ratio_wall_min"] == 1.0)
+        # the reverse pass launches the forward's kernels and more
+        assert r["kernel_launches"] > 0 and (r["ratio_kernel_launches"] > 1.0 if r["what"] == "grad"
+                                             else r["ratio_kernel_launches"] == 1.0)

@@ -16,7 +16,8 @@ device per core, ``tuning.problem.over_batch``, as ``python -m tuning`` runs the
     python -m experiments.benchmarks.grad_cost --options trainer --layouts one,split
 
 Prints a table (wall-clock minimum and median, process CPU-time minimum, ratios
-gradient / forward under the same options and layout) and writes ``results/grad_cost/metrics.json``.
+gradient / forward under the same options and layout, and the kernels one call launches,
+``harness.kernel_launches``) and writes ``results/grad_cost/metrics.json``.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import argparse
 import os
 import time
 
-from experiments.benchmarks.harness import interleaved, report
+from experiments.benchmarks.harness import interleaved, kernel_launches, report
 from tuning import argtypes as at
 
 OPTIONS = ("default", "trainer")
@@ -115,25 +116,29 @@ def main(argv=None) -> dict:
     for (what, remat, o, lay), w in wall.items():
         key = (what, remat, o, lay)
         rows.append(dict(what=what, remat=remat, options=o, layout=lay, devices=devices[lay], wall_min_s=min(w),
-                         wall_median_s=float(np.median(w)), cpu_min_s=min(cpu[key]), compile_s=compile_s[key]))
+                         wall_median_s=float(np.median(w)), cpu_min_s=min(cpu[key]), compile_s=compile_s[key],
+                         kernel_launches=kernel_launches(calls[key][0])))
     fwd_of = {(r["options"], r["layout"]): r for r in rows if r["what"] == "forward"}
     for r in rows:
         f = fwd_of[(r["options"], r["layout"])]
         r["ratio_wall_min"] = r["wall_min_s"] / f["wall_min_s"]
         r["ratio_wall_median"] = r["wall_median_s"] / f["wall_median_s"]
         r["ratio_cpu_min"] = r["cpu_min_s"] / f["cpu_min_s"]
+        r["ratio_kernel_launches"] = r["kernel_launches"] / f["kernel_launches"]
     metrics = dict(robot=args.robot, controller=args.controller, horizon_s=args.horizon, batch=args.batch,
                    dtype="float32" if args.float32 else "float64", options=opts, rows=rows,
                    load_before=load_before, load_after=os.getloadavg())
     lines = [f"{args.robot}/{args.controller}, batch {args.batch}, {args.horizon:g} s, {metrics['dtype']}; "
              f"load {load_before[0]:.1f} -> {metrics['load_after'][0]:.1f}", "",
              "| what | remat | options | layout (devices) | wall min [s] | wall median [s] | CPU min [s] | "
-             "÷ forward (wall min / median / CPU) | compile [s] |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
+             "÷ forward (wall min / median / CPU) | kernel launches (÷ forward) | compile [s] |",
+             "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['what']} | {r['remat']} | {r['options']} | {r['layout']} ({r['devices']}) | "
                      f"{r['wall_min_s']:.3g} | {r['wall_median_s']:.3g} | "
                      f"{r['cpu_min_s']:.3g} | {r['ratio_wall_min']:.3g} / {r['ratio_wall_median']:.3g} / "
-                     f"{r['ratio_cpu_min']:.3g} | {r['compile_s']:.3g} |")
+                     f"{r['ratio_cpu_min']:.3g} | {r['kernel_launches']} ({r['ratio_kernel_launches']:.2f}) | "
+                     f"{r['compile_s']:.3g} |")
     return report(args.out, metrics, lines)
 
 if __name__ == "__main__":

@@ -205,6 +205,47 @@ def hlo_counts(compiled) -> dict:
 
 
 
+def kernel_launches(compiled) -> int:
+    """Kernels (fusions and other thunks) one call of a compiled executable launches: the entry
+    computation's, with every ``while`` loop's body counted ``known_trip_count`` times (nested
+    loops multiply; a loop without a known count counts once) and called computations inlined. At a small batch a step's cost on
+    XLA:CPU follows its kernels (docs/results/performance.md §3), so the ratio of two calls' counts
+    is what their time ratio would be if every kernel cost the same."""
+    import re
+
+    txt = compiled.as_text()
+    comps, name, buf, entry = {}, None, [], None
+    for line in txt.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w\.\-]+) .*\{$", line)
+        if head and not line.startswith(" "):
+            name, buf = head.group(1), []
+            entry = name if line.startswith("ENTRY") else entry
+        elif line.startswith("}") and name is not None:
+            comps[name], name = buf, None
+        elif name is not None:
+            buf.append(line)
+    trivial = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while"}
+
+    def launches(comp: str) -> int:
+        n = 0
+        for line in comps.get(comp, []):
+            # the op is the first word followed by "(" after "name = shape" (a tuple shape has spaces)
+            op = re.search(r"\s([a-z][a-z0-9\-]*)\(", line.split(" = ", 1)[-1]) if " = " in line else None
+            if op is None:
+                continue
+            if op.group(1) == "while":
+                body = re.search(r"body=%?([\w\.\-]+)", line).group(1)
+                trip = re.search(r'known_trip_count[^0-9]*([0-9]+)', line)
+                n += (int(trip.group(1)) if trip else 1) * launches(body)
+            elif op.group(1) == "call":  # XLA:CPU wraps loops in calls: their kernels, not a kernel
+                n += launches(re.search(r"to_apply=%?([\w\.\-]+)", line).group(1))
+            elif op.group(1) not in trivial:
+                n += 1
+        return n
+
+    return launches(entry)
+
+
 def machine_info() -> dict:
     import importlib.metadata as md
 

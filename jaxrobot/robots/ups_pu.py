@@ -611,13 +611,19 @@ def _solve_spd3(e, b):
 def forward_dynamics(params: Params, x: Array, xd: Array, tau: Array, d: Array | None = None) -> Array:
     """``ẍ = M⁻¹ (Jᵀ (τ − c J ẋ) + d − C ẋ − G)`` (3,)."""
     x, xd, tau = _check_vec3("x", x), _check_vec3("xd", xd), _check_vec3("tau", tau)
+    return _forward_dynamics(params, x, xd, tau, None if d is None else _check_vec3("d", d))
+
+
+def _forward_dynamics(params: Params, x, xd, tau, d):
+    """:func:`forward_dynamics` without the shape checks. Every operation is on entries, so it
+    also takes arrays with trailing batch axes, x (3, ...) and params leaves (..., *batch),
+    returning (3, ...): the batch-minor layout that ``experiments.benchmarks.layout`` times."""
     k = _kin(params, x)
     Jz, Ja, Jb = _jacobian_rows(k)
     leg_force = _Legs(tau[i] for i in range(3)) - params.leg_friction * (Jz * xd[0] + Ja * xd[1] + Jb * xd[2])
     Qz, Qa, Qb = _generalized_force(params, k, xd, None)
     rhs = [_sum3(Jz * leg_force) + Qz, _sum3(Ja * leg_force) + Qa, _sum3(Jb * leg_force) + Qb]
     if d is not None:
-        d = _check_vec3("d", d)
         rhs = [rhs[0] + d[0], rhs[1] + d[1], rhs[2] + d[2]]
     return _solve_spd3(_mass_entries(params, k), rhs)
 
