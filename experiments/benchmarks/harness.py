@@ -170,13 +170,10 @@ def block(x):
 
 
 
-def hlo_counts(compiled) -> dict:
-    """Op counts of an optimized HLO module: kernels (fusions and other thunks) in the
-    entry computation and in the body of the largest while loop (one scan step)."""
-    import collections
+def _computations(txt: str) -> tuple[dict, str]:
+    """``({name: instruction lines}, entry name)`` of an HLO module's text."""
     import re
 
-    txt = compiled.as_text()
     comps, name, buf, entry = {}, None, [], None
     for line in txt.splitlines():
         head = re.match(r"^(?:ENTRY )?%?([\w\.\-]+) .*\{$", line)
@@ -187,6 +184,17 @@ def hlo_counts(compiled) -> dict:
             comps[name], name = buf, None
         elif name is not None:
             buf.append(line)
+    return comps, entry
+
+
+def hlo_counts(compiled) -> dict:
+    """Op counts of an optimized HLO module: kernels (fusions and other thunks) in the
+    entry computation and in the body of the largest while loop (one scan step)."""
+    import collections
+    import re
+
+    txt = compiled.as_text()
+    comps, entry = _computations(txt)
 
     def count(lines):
         ops = collections.Counter(re.findall(r"=\s*\S+\s+([a-z\-]+)\(", "\n".join(lines)))
@@ -208,22 +216,13 @@ def hlo_counts(compiled) -> dict:
 def kernel_launches(compiled) -> int:
     """Kernels (fusions and other thunks) one call of a compiled executable launches: the entry
     computation's, with every ``while`` loop's body counted ``known_trip_count`` times (nested
-    loops multiply; a loop without a known count counts once) and called computations inlined. At a small batch a step's cost on
-    XLA:CPU follows its kernels (docs/results/performance.md §3), so the ratio of two calls' counts
+    loops multiply; a loop without a known count counts once) and called computations inlined.
+    At a small batch a step's cost on XLA:CPU follows its kernels (docs/results/performance.md §3), so the ratio of two calls' counts
     is what their time ratio would be if every kernel cost the same."""
     import re
 
     txt = compiled.as_text()
-    comps, name, buf, entry = {}, None, [], None
-    for line in txt.splitlines():
-        head = re.match(r"^(?:ENTRY )?%?([\w\.\-]+) .*\{$", line)
-        if head and not line.startswith(" "):
-            name, buf = head.group(1), []
-            entry = name if line.startswith("ENTRY") else entry
-        elif line.startswith("}") and name is not None:
-            comps[name], name = buf, None
-        elif name is not None:
-            buf.append(line)
+    comps, entry = _computations(txt)
     trivial = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while"}
 
     def launches(comp: str) -> int:
