@@ -161,8 +161,8 @@ def test_adaptive_law_cancels_lyapunov_cross_term():
     for eps in (None, 0.05):
         ctrl = nt.nn_tsmc(sign_eps=eps)
         step = jax.jit(lambda g, st, o: ctrl.step(g, st, o, model_fn, dt))
-        u, new, info = step(gains, nt.NNTSMCState(W=W_hat, k_hat=k_hat), obs)
-        W_dot = (new.W - W_hat) / dt  # σ = 0: the update is exactly Euler with the law's slope
+        u, new, info = step(gains, nt.NNTSMCState(W_t=W_hat.T, k_hat=k_hat), obs)
+        W_dot = (new.W_t.T - W_hat) / dt  # σ = 0: the update is exactly Euler with the law's slope
         # independent plant and sliding variable
         phi = np.exp(-np.sum((np.concatenate([y, yd]) / 0.5 - np.asarray(gains.centres)) ** 2, axis=1)
                      / (2 * np.asarray(gains.widths) ** 2))
@@ -181,6 +181,31 @@ def test_adaptive_law_cancels_lyapunov_cross_term():
         assert expected < 0
         # the estimate is the force itself: f̂ = Ŵᵀφ with the current weights
         np.testing.assert_allclose(info["d_hat"], np.asarray(W_hat).T @ phi, rtol=1e-12)
+
+
+def test_per_joint_weight_rate_updates_each_joint_column_at_its_own_rate():
+    """Γ_w per joint (the tuner's design variable): column j of Ŵ after one step is the column the
+    scalar law gives with Γ_w = Γ_w,j, leak included (regression: the state holds Ŵᵀ, so a (n,)
+    Γ_w must scale rows of it, not broadcast along its centres)."""
+    rng = np.random.default_rng(5)
+    n = 3
+    M = jnp.asarray(np.diag([2.0, 3.0, 4.0]) + 0.3)
+    model_fn = lambda y_, yd_: ControlModel(M=M, h=jnp.zeros(n), B=jnp.eye(n))
+    rates = [3.0, 40.0, 500.0]
+    gains = nt.make_gains(n=n, gamma=[4.0, 6.0, 9.0], ratio=1.5, gamma_w=jnp.asarray(rates), sigma=0.02,
+                          gamma_k=2.0, k0=1.0, counts=(2, 2, 2, 2, 2, 2), width=1.5, in_scale=0.5)
+    n_c = gains.widths.shape[0]
+    W0 = jnp.asarray(rng.normal(size=(n_c, n)))
+    obs = Observation(t=jnp.asarray(0.0), y=jnp.asarray(rng.normal(size=n)) * 0.3, yd=jnp.asarray(rng.normal(size=n)),
+                      ref=Reference(y=jnp.zeros(n), yd=jnp.zeros(n), ydd=jnp.zeros(n)))
+    ctrl = nt.nn_tsmc(sign_eps=0.05)
+    state = nt.NNTSMCState(W_t=W0.T, k_hat=jnp.ones(n))
+    _, new, _ = ctrl.step(gains, state, obs, model_fn, 1e-2)
+    for j, rate in enumerate(rates):
+        _, one, _ = ctrl.step(gains._replace(gamma_w=jnp.asarray(rate)), state, obs, model_fn, 1e-2)
+        np.testing.assert_allclose(new.W_t[j], one.W_t[j], rtol=1e-13)
+        assert float(jnp.max(jnp.abs(new.W_t[j] - W0[:, j]))) > 1e-6  # the column moved
+    assert new.W_t.shape == (n, n_c)
 
 
 def test_estimate_converges_to_the_force_with_its_sign():
@@ -290,9 +315,9 @@ def test_finite_control_and_gradient_at_zero_rate_and_surface(eps):
     def out(y, yd, gains, ref_yd):
         obs = Observation(t=jnp.asarray(0.0), y=y, yd=yd, ref=Reference(y=y_d, yd=ref_yd, ydd=jnp.ones(3)))
         st = ctrl.init(gains, obs, model_fn)
-        st = st._replace(W=0.1 * jnp.ones_like(st.W))
+        st = st._replace(W_t=0.1 * jnp.ones_like(st.W_t))
         u, new, info = ctrl.step(gains, st, obs, model_fn, 1e-3)
-        return jnp.sum(u) + jnp.sum(new.W) + jnp.sum(new.k_hat) + jnp.sum(info["s"]) + info["w_norm"]
+        return jnp.sum(u) + jnp.sum(new.W_t) + jnp.sum(new.k_hat) + jnp.sum(info["s"]) + info["w_norm"]
 
     rate = jnp.array([0.3, 0.0, -0.1])
     val_fn, grad_fn = jax.jit(out), jax.jit(jax.grad(out, argnums=(0, 1, 2, 3)))

@@ -107,7 +107,11 @@ class NNTSMCInfo(ControlInfo):
 
 
 class NNTSMCState(NamedTuple):
-    W: Array  # (n_c, n) RBF output weights Ŵ
+    # Ŵ transposed: under vmap a (batch, n, n_c) state has the centres on the minor axis, so the
+    # weight law's outer product, f̂ = Ŵᵀφ and |Ŵ| run along contiguous rows. With Ŵ itself,
+    # (batch, n_c, 3), they ran along a minor axis of 3: scenario R's closed loop (batch 1024,
+    # float32, sharded) 1.08-1.15x slower (docs/results/performance.md §14)
+    W_t: Array  # (n, n_c) RBF output weights Ŵᵀ
     k_hat: Array  # (n,) adaptive switching gain K̂
 
 
@@ -190,7 +194,7 @@ def nn_tsmc(
         (``(e, ė)``).
 
     Returns:
-      A :class:`Controller` with state :class:`NNTSMCState` (Ŵ, K̂); info
+      A :class:`Controller` with state :class:`NNTSMCState` (Ŵᵀ, K̂); info
       (:class:`NNTSMCInfo`) per step: ``s`` (n,), ``F`` (n,), ``d_hat`` (n,) = f̂,
       ``k_hat`` (n,) (the values used at this step), ``w_norm`` () = ``|Ŵ|_F``.
     """
@@ -203,7 +207,7 @@ def nn_tsmc(
         W = jnp.zeros((n_c, n), dtype) if gains.w0 is None else jnp.asarray(gains.w0, dtype)
         if W.shape != (n_c, n):
             raise ValueError(f"gain 'w0' must have shape {(n_c, n)}, got {W.shape}")
-        return NNTSMCState(W=W, k_hat=jnp.broadcast_to(jnp.asarray(gains.k0, dtype), (n,)))
+        return NNTSMCState(W_t=W.T, k_hat=jnp.broadcast_to(jnp.asarray(gains.k0, dtype), (n,)))
 
     def step(gains: NNTSMCGains, state: NNTSMCState, obs: Observation, model_fn, dt: float):
         model = model_fn(obs.y, obs.yd)
@@ -211,9 +215,8 @@ def nn_tsmc(
         r, gam = gains.ratio, gains.gamma
         s = e + sig_pow(ed, r) / gam
         if use_network:
-            net = rbf.RBF(c=gains.centres, b=gains.widths, W=state.W)
-            phi = rbf.features(net, _net_input(gains, obs, inputs))
-            f_hat = rbf.output(state.W, phi)
+            phi = rbf.features(rbf.RBF(c=gains.centres, b=gains.widths, W=None), _net_input(gains, obs, inputs))
+            f_hat = jnp.sum(state.W_t * phi, axis=1)  # Ŵᵀφ along the rows of Ŵᵀ
         else:
             f_hat = jnp.zeros_like(e)
         v = obs.ref.ydd - (gam / r) * sig_pow(ed, 2.0 - r) - state.k_hat * sign(s, sign_eps)
@@ -222,15 +225,16 @@ def nn_tsmc(
 
         # s̄ = M⁻¹ D s: the sliding variable as the force error drives it (ṡ = D M⁻¹ f̃ + ...).
         s_bar = linalg.solve_spd(model.M, (r / gam) * abs_pow(ed, r - 1.0) * s)
-        W_new = state.W
+        W_new = state.W_t
         gdt = integration_gate(obs, e.dtype) * dt
-        if use_network:
-            W_new = (state.W + gdt * gains.gamma_w * jnp.outer(phi, s_bar)) / (1.0 + dt * gains.sigma * gains.gamma_w)
+        if use_network:  # Ŵᵀ' = Γ_w (s̄ φᵀ − σ Ŵᵀ), the leak implicit; Γ_w () or per joint (a row each)
+            gw = jnp.reshape(gains.gamma_w, (-1, 1))
+            W_new = (state.W_t + gdt * gw * jnp.outer(s_bar, phi)) / (1.0 + dt * gains.sigma * gw)
         k_new = state.k_hat + gdt * gains.gamma_k * safe_abs(s_bar) if adapt_gain else state.k_hat
-        ss = jnp.sum(state.W**2)
+        ss = jnp.sum(state.W_t**2)
         w_norm = jnp.where(ss == 0, 0.0, jnp.sqrt(jnp.where(ss == 0, 1.0, ss)))
         info = NNTSMCInfo(s=s, F=F, d_hat=f_hat, k_hat=state.k_hat, w_norm=w_norm)
-        return u, NNTSMCState(W=W_new, k_hat=k_new), info
+        return u, NNTSMCState(W_t=W_new, k_hat=k_new), info
 
     def validate(gains: NNTSMCGains) -> None:
         _validate(gains, use_network, adapt_gain)
