@@ -91,8 +91,6 @@ def test_plant_layout_benchmark_times_the_same_rollouts_in_every_layout(tmp_path
     arrays (ups_pu._forward_dynamics) give the same final states; every part of its report is there."""
     import json
 
-    import numpy as np
-
     from experiments.benchmarks import layout
 
     m = layout.main(["--batches", "4,8", "--steps", "5", "--repeats", "1", "--dtype", "float64",

@@ -110,7 +110,7 @@ class NNTSMCState(NamedTuple):
     # Ŵ transposed: under vmap a (batch, n, n_c) state has the centres on the minor axis, so the
     # weight law's outer product, f̂ = Ŵᵀφ and |Ŵ| run along contiguous rows. With Ŵ itself,
     # (batch, n_c, 3), they ran along a minor axis of 3: scenario R's closed loop (batch 1024,
-    # float32, sharded) 1.08-1.15x slower (docs/results/performance.md §14)
+    # float32, sharded) 1.06-1.15x slower (docs/results/performance.md §15)
     W_t: Array  # (n, n_c) RBF output weights Ŵᵀ
     k_hat: Array  # (n,) adaptive switching gain K̂
 
