@@ -39,6 +39,7 @@ import collections
 import os
 import re
 
+from experiments.benchmarks.closed_loop import sharded_chunk
 from experiments.benchmarks.harness import hlo_counts, interleaved, max_rel_diff, report
 from tuning import argtypes as at
 
@@ -124,8 +125,8 @@ def rollouts(layout: str, n_steps: int, dt: float):
 
 def over_devices(run, n_devices: int, chunk: int):
     """``run`` with the batch split over ``n_devices`` CPU devices (``shard_map``), each device's
-    share in ``lax.map`` chunks of ``chunk`` rollouts (as the throughput row's sharded layout);
-    ``run`` itself on one device."""
+    share in ``lax.map`` chunks of ``chunk`` rollouts (as the throughput row's sharded layout;
+    ``chunk`` from ``closed_loop.sharded_chunk``); ``run`` itself on one device."""
     import jax
     from jax.sharding import PartitionSpec
 
@@ -136,10 +137,7 @@ def over_devices(run, n_devices: int, chunk: int):
 
     def local(p, x0, u):
         n = x0.shape[0]
-        c = min(chunk, n)
-        if n % c:
-            raise ValueError(f"{n} rollouts per device do not split into chunks of {c}")
-        split = lambda a: a.reshape((n // c, c) + a.shape[1:])
+        split = lambda a: a.reshape((n // chunk, chunk) + a.shape[1:])
         out = jax.lax.map(lambda a: run(*a), jax.tree_util.tree_map(split, (p, x0, u)))
         return out.reshape((n,) + out.shape[2:])
 
@@ -190,13 +188,15 @@ def main(argv=None) -> dict:
     calls, hlo, inputs = {}, {}, {}
     n_dev = len(jax.devices())
     mesh = mc.make_mesh() if n_dev > 1 else None
+    chunks = {}
     for B in args.batches:
-        if B % n_dev:
-            raise SystemExit(f"batch {B} does not split over {n_dev} devices")
+        chunks[B] = sharded_chunk(B, n_dev, args.chunk) if n_dev > 1 else None
+        if n_dev > 1 and chunks[B] is None:
+            raise SystemExit(f"batch {B} does not split into {n_dev} devices × chunks of {args.chunk}")
         params, x0, u, dt = inputs[B] = plant_inputs(B, dtype)
         placed = tuple(mc.shard(a, mesh) for a in (params, x0, u))
         for layout in LAYOUTS:
-            run = over_devices(rollouts(layout, args.steps, dt), n_dev, args.chunk)
+            run = over_devices(rollouts(layout, args.steps, dt), n_dev, chunks[B])
             compiled = jax.jit(run).lower(*placed).compile(compiler_options=opts)
             calls[(B, layout)] = (compiled, placed)
             counts = hlo_counts(compiled)
@@ -208,7 +208,7 @@ def main(argv=None) -> dict:
     rows = []
     for B in args.batches:
         med = {l: float(np.median(wall[(B, l)])) for l in LAYOUTS}
-        row = dict(batch=B, n_steps=args.steps, devices=n_dev, chunk=min(args.chunk, B // n_dev) if n_dev > 1 else None,
+        row = dict(batch=B, n_steps=args.steps, devices=n_dev, chunk=chunks[B],
                    finite=bool(jnp.all(jnp.isfinite(out[(B, "vmap")]))))
         for l in LAYOUTS:
             cpu_med = float(np.median(cpu[(B, l)]))
