@@ -150,3 +150,21 @@ def test_kernel_launches_count_every_trip_of_nested_loops():
     assert b - a == c - b > 0  # every outer trip launches its body's kernels
     per_outer_4, per_outer_8 = (b - a) / 10, (launches(20, 8) - launches(10, 8)) / 10
     assert per_outer_8 - per_outer_4 >= 4  # four more inner trips, at least one kernel each
+
+
+def test_grad_cost_tape_rows_split_the_gradient_and_give_the_same_one(tmp_path):
+    """grad_cost --tape: the taped forward (jax.vjp) and its pullback alone, per remat, timed beside the
+    forward and value_and_grad; the pullback's gradient equals value_and_grad's (1e-12 relative), and
+    the taped forward launches at least the forward's kernels (it also writes the residuals)."""
+    from experiments.benchmarks import grad_cost
+
+    m = grad_cost.main(["--robot", "linear", "--controller", "ctc", "--horizon", "0.05", "--batch", "4",
+                        "--remat", "none,step", "--options", "trainer", "--repeats", "1", "--tape",
+                        "--out", str(tmp_path)])
+    rows = {(r["what"], r["remat"]): r for r in m["rows"]}
+    assert set(rows) == {("forward", "-")} | {(w, r) for w in ("grad", "tape", "backward") for r in ("none", "step")}
+    for remat in ("none", "step"):
+        assert rows[("backward", remat)]["max_rel_diff_backward_to_grad"] <= 1e-12
+        assert rows[("tape", remat)]["kernel_launches"] >= rows[("forward", "-")]["kernel_launches"]
+        assert all(rows[(w, remat)]["ratio_wall_min"] > 0 for w in ("tape", "backward"))
+    assert json.loads((tmp_path / "metrics.json").read_text())["rows"] == json.loads(json.dumps(m["rows"]))

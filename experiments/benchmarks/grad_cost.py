@@ -9,11 +9,16 @@ XLA:CPU's default compile options and ``tuning.trainer.GRADIENT_COMPILER_OPTIONS
 (per-executable ``compiler_options``: no XLA_FLAGS needed), and for each ``--layouts``:
 ``one`` (the batch vmapped on one device) and ``split`` (its rollouts split over one CPU
 device per core, ``tuning.problem.over_batch``, as ``python -m tuning`` runs them by default).
+With ``--tape``, the value-and-gradient also in its two halves: ``tape`` = ``jax.vjp`` of the loss
+(the forward pass that keeps what the backward pass needs, as a line search's trial point would be
+evaluated) and ``backward`` = that pullback alone (what the gradient of an accepted trial then
+costs); ``max_rel_diff_backward_to_grad`` checks that the two give the same gradient.
 
     python -m experiments.benchmarks.grad_cost                       # scenario U, batch 8, 1 s
     python -m experiments.benchmarks.grad_cost --robot rrc --controller nn_tsmc --horizon 0.5
     python -m experiments.benchmarks.grad_cost --batch 32 --remat segment
     python -m experiments.benchmarks.grad_cost --options trainer --layouts one,split
+    python -m experiments.benchmarks.grad_cost --options trainer --remat none,step --tape
 
 Prints a table (wall-clock minimum and median, process CPU-time minimum, ratios
 gradient / forward under the same options and layout, and the kernels one call launches,
@@ -47,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host-devices", type=at.host_devices, default="auto",
                    help="CPU devices for the 'split' layout ('auto' = one per core); default %(default)s")
     p.add_argument("--repeats", type=at.positive_int, default=7, help="interleaved timed rounds; default %(default)s")
+    p.add_argument("--tape", action="store_true",
+                   help="also time 'tape' (jax.vjp of the loss: the forward pass keeping the residuals) and "
+                        "'backward' (its pullback alone) for every remat, options and layout")
     p.add_argument("--float32", action="store_true")
     p.add_argument("--out", type=at.output_dir, default=os.path.join("results", "grad_cost"))
     return p
@@ -65,6 +73,9 @@ def main(argv=None) -> dict:
         jax.config.update("jax_enable_x64", True)
     import numpy as np
 
+    import jax.numpy as jnp
+
+    from experiments.benchmarks.harness import max_rel_diff
     from jaxrobot import robots
     from jaxrobot.scenarios import SamplerConfig
     from tuning import cli, objective, trainer, transforms
@@ -89,6 +100,7 @@ def main(argv=None) -> dict:
     devices = {k: 1 if m is None else m.size for k, m in meshes.items()}
     calls = {}  # (what, remat, options, layout) -> (compiled, args)
     compile_s = {}
+    check = {}  # (backward, remat, options, layout) -> max relative difference to value_and_grad's gradient
     for remat in [r for r in args.remat.split(",") if r]:
         pr = P.named_problem(args.robot, args.controller, sign_eps=1e-3,
                              scenario_kwargs=dict(remat=None if remat == "none" else remat, horizon=args.horizon))
@@ -100,17 +112,32 @@ def main(argv=None) -> dict:
             fwd = P.over_batch(lambda g, b, pr=pr: P.rollout_batch(pr, g, b).u, mesh)
             vg = lambda th, b, loss=loss: trainer.value_and_grad(loss, "reverse")(th, b, norms)
             placed = P.place(batch, mesh)
+            def tape(th, b, loss=loss):  # (value, pullback): the pullback is a pytree of the residuals
+                value, pull, _ = jax.vjp(lambda t: loss(t, b, norms), th, has_aux=True)
+                return value, pull
+
             for o in chosen:
-                todo = [("grad", vg, (theta, placed))]
+                todo = [("grad", vg, (theta, placed))] + ([("tape", tape, (theta, placed))] if args.tape else [])
                 if ("forward", o, lay) not in compile_s:  # the forward does not depend on remat
                     todo.insert(0, ("forward", fwd, (pr.base_gains, placed)))
                 for what, fn, a in todo:
-                    key = (what, remat if what == "grad" else "-", o, lay)
+                    key = (what, "-" if what == "forward" else remat, o, lay)
                     t0 = time.perf_counter()
                     calls[key] = (jax.jit(fn).lower(*a).compile(compiler_options=opts[o]), a)
                     compile_s[key] = time.perf_counter() - t0
                     compile_s.setdefault((what, o, lay), compile_s[key])
                     print(f"compiled {key}: {compile_s[key]:.1f} s", flush=True)
+                if args.tape:  # the pullback of one taped call, as its own executable
+                    value, pull = calls[("tape", remat, o, lay)][0](theta, placed)
+                    key = ("backward", remat, o, lay)
+                    t0 = time.perf_counter()
+                    back = lambda pull: pull(jnp.ones_like(value))[0]
+                    calls[key] = (jax.jit(back).lower(pull).compile(compiler_options=opts[o]), (pull,))
+                    compile_s[key] = time.perf_counter() - t0
+                    g_ref = calls[("grad", remat, o, lay)][0](theta, placed)[1]
+                    check[key] = max_rel_diff(calls[key][0](pull), g_ref)
+                    print(f"compiled {key}: {compile_s[key]:.1f} s; gradient vs value_and_grad's "
+                          f"{check[key]:.1e} relative", flush=True)
     wall, cpu = interleaved(calls, args.repeats)
     rows = []
     for (what, remat, o, lay), w in wall.items():
@@ -118,6 +145,8 @@ def main(argv=None) -> dict:
         rows.append(dict(what=what, remat=remat, options=o, layout=lay, devices=devices[lay], wall_min_s=min(w),
                          wall_median_s=float(np.median(w)), cpu_min_s=min(cpu[key]), compile_s=compile_s[key],
                          kernel_launches=kernel_launches(calls[key][0])))
+        if key in check:
+            rows[-1]["max_rel_diff_backward_to_grad"] = check[key]
     fwd_of = {(r["options"], r["layout"]): r for r in rows if r["what"] == "forward"}
     for r in rows:
         f = fwd_of[(r["options"], r["layout"])]
@@ -140,6 +169,8 @@ def main(argv=None) -> dict:
                      f"{r['ratio_cpu_min']:.3g} | {r['kernel_launches']} ({r['ratio_kernel_launches']:.2f}) | "
                      f"{r['compile_s']:.3g} |")
     return report(args.out, metrics, lines)
+
+
 
 if __name__ == "__main__":
     main()
