@@ -152,7 +152,7 @@ def test_kernel_launches_count_every_trip_of_nested_loops():
     assert per_outer_8 - per_outer_4 >= 4  # four more inner trips, at least one kernel each
 
 
-def test_grad_cost_tape_rows_split_the_gradient_and_give_the_same_one(tmp_path):
+def test_grad_cost_tape_and_pullback_rows_give_value_and_grads_gradient(tmp_path):
     """grad_cost --tape: the taped forward (jax.vjp) and its pullback alone, per remat, timed beside the
     forward and value_and_grad; the pullback's gradient equals value_and_grad's (1e-12 relative), and
     the taped forward launches at least the forward's kernels (it also writes the residuals)."""

@@ -71,9 +71,8 @@ def main(argv=None) -> dict:
 
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
-    import numpy as np
-
     import jax.numpy as jnp
+    import numpy as np
 
     from experiments.benchmarks.harness import max_rel_diff
     from jaxrobot import robots
@@ -131,7 +130,7 @@ def main(argv=None) -> dict:
                     value, pull = calls[("tape", remat, o, lay)][0](theta, placed)
                     key = ("backward", remat, o, lay)
                     t0 = time.perf_counter()
-                    back = lambda pull: pull(jnp.ones_like(value))[0]
+                    back = lambda pull, seed=jnp.ones_like(value): pull(seed)[0]  # seed: d loss / d loss
                     calls[key] = (jax.jit(back).lower(pull).compile(compiler_options=opts[o]), (pull,))
                     compile_s[key] = time.perf_counter() - t0
                     g_ref = calls[("grad", remat, o, lay)][0](theta, placed)[1]
@@ -169,7 +168,6 @@ def main(argv=None) -> dict:
                      f"{r['ratio_cpu_min']:.3g} | {r['kernel_launches']} ({r['ratio_kernel_launches']:.2f}) | "
                      f"{r['compile_s']:.3g} |")
     return report(args.out, metrics, lines)
-
 
 
 if __name__ == "__main__":
