@@ -121,6 +121,47 @@ def test_gradient_restarts_where_the_line_search_fails_instead_of_stopping_with_
     assert np.all(rec.best_x >= lo) and np.all(rec.best_x <= hi)
 
 
+def test_taped_trials_give_the_plain_iterates_at_the_taped_costs():
+    """gradient(tape=True): each trial a taped evaluation, the accepted one's gradient its pullback.
+    On a quadratic the iterates are the plain method's (same points, same order); the costs follow
+    r_tape per trial and r_pull per pullback (a value-and-gradient only at the start and restarts), and the trail
+    re-costs to them."""
+    a = np.array([0.5, -0.3, 0.2])
+    f = lambda x: float(np.sum((np.asarray(x) - a) ** 2))
+    grad = lambda x: 2 * (np.asarray(x) - a)
+    many = lambda X: (np.array([f(x) for x in X]), np.zeros(len(X)))
+    x0, lo, hi = np.zeros(3), np.full(3, -1.0), np.full(3, 1.0)
+    pulled = []
+
+    def pullback(handle):
+        pulled.append(handle.copy())
+        return grad(handle)
+
+    runs = {}
+    for tape in (False, True):
+        seen = []
+        one = lambda x: (seen.append(np.array(x)), (f(x), 0))[1]
+        taped = lambda x: (seen.append(np.array(x)), ((f(x), 0), np.array(x)))[1]
+        rec = M.Recorder(60, 2, 4.0, x0, f(x0), many, one, lambda x: ((f(x), 0), grad(x)),
+                         tape=(taped, pullback, 1.25, 3.0))
+        info = {}
+        M.gradient(rec, lo, hi, 0, tape=tape, info=info)
+        runs[tape] = (rec, seen, info)
+    (plain, plain_seen, _), (rec, seen, info) = runs[False], runs[True]
+    n = min(len(plain_seen), len(seen))
+    assert n >= 4
+    np.testing.assert_allclose(np.array(seen[:n]), np.array(plain_seen[:n]), rtol=0, atol=1e-15)
+    c = rec.counts
+    assert c["gradients"] == 1 + info["restarts"]  # a value-and-gradient at the start and at each restart only
+    assert c["taped"] == info["line_search_trials"] == len(seen) and c["pullbacks"] == info["iterations"] >= 3
+    assert c["pullbacks"] == len(pulled) and plain.counts["taped"] == plain.counts["pullbacks"] == 0
+    assert rec.cost == pytest.approx(2 * (4.0 * c["gradients"] + 1.25 * c["taped"] + 3.0 * c["pullbacks"]), rel=1e-12)
+    for (cost, _, _), (recosted, _, _) in zip(rec.trail, M.recost(rec.trail, rec.trail_counts, 2, 4.0, 1.25, 3.0)):
+        assert recosted == pytest.approx(cost, rel=1e-12)
+    # every pullback is of a point the line search accepted, i.e. one of the trials
+    assert all(any(np.array_equal(p, x) for x in seen) for p in pulled)
+
+
 def test_budget_is_charged_per_rollout_and_refused_beyond():
     calls = []
     many, one, vg = _oracles(np.ones(2), calls)
@@ -131,7 +172,8 @@ def test_budget_is_charged_per_rollout_and_refused_beyond():
     assert len(f) == 3 and rec.cost == 28
     with pytest.raises(M.OutOfBudget):
         rec.one(np.zeros(2))
-    assert rec.counts == dict(evaluations=5, gradients=1, nonfinite=0, diverged=0, nonfinite_gradients=0)
+    assert rec.counts == dict(evaluations=5, gradients=1, taped=0, pullbacks=0, nonfinite=0, diverged=0,
+                               nonfinite_gradients=0)
 
 
 def test_nonfinite_and_diverged_evaluations_are_counted_never_incumbents():
@@ -223,8 +265,11 @@ def test_compiled_losses_are_the_tuners(tmp_path):
     e = np.array([h, 0, 0])
     fd = (float(comp.one(X[1] + e, tr, norms)[0]) - float(comp.one(X[1] - e, tr, norms)[0])) / (2 * h)
     np.testing.assert_allclose(float(g[0]), fd, rtol=1e-5)
+    (vt, _), tape = comp.taped(X[1], tr, norms)  # the taped forward and its pullback: the same value and gradient
+    np.testing.assert_allclose(float(vt), float(v), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(comp.pullback(tape)), np.asarray(g), rtol=1e-10, atol=1e-14)
     t = PR.measure_ratio(comp, tr, norms, repeats=2)
-    assert t["ratio"] > 0 and t["forward_s"] > 0
+    assert t["ratio"] > 0 and t["forward_s"] > 0 and t["tape_ratio"] > 0 and t["pullback_ratio"] > 0
 
 
 TINY = ["--problems", "tiny_linear", "--budget", "60", "--read-offs", "30", "--seeds", "2", "--horizon", "0.1",

@@ -22,7 +22,8 @@ Methods (:mod:`.methods`):
   a reset of the memory) is the steepest descent of the trust region ``|Δθ|∞ ≤ σ``,
   ``d = −σ sign(g)`` on the free variables (σ: the black-box methods' initial search scale),
   and every step is capped at ``|Δθ|∞ ≤ 1`` (a factor e on a log variable). Each line-search
-  trial is a forward evaluation of the batch; each accepted point costs a value-and-gradient.
+  trial is a TAPED forward evaluation of the batch (``jax.vjp`` of the loss with every control
+  step checkpointed), so each accepted point's gradient costs the pullback alone.
   Where the search fails along the steepest descent too (a kink of the piecewise-smooth loss,
   or a gradient that does not predict the loss), it restarts from the incumbent perturbed by
   ``0.3 σ · N(0, I)`` with an empty memory (the scale halves after every restart that found no
@@ -37,9 +38,10 @@ Methods (:mod:`.methods`):
   message when optuna is absent).
 
 Cost in forward-rollout equivalents: a black-box evaluation of the batch costs ``B``; a
-line-search trial ``B``; a value-and-gradient ``B · r`` where ``r`` = median warm time of
-the jitted value-and-gradient / median warm time of the jitted forward loss of the same
-batch, measured in the run per seed and recorded (``timing``). Every method starts with the
+value-and-gradient ``B · r`` where ``r`` = median warm time of the jitted value-and-gradient /
+median warm time of the jitted forward loss of the same batch; a taped trial ``B · r_tape``
+and its pullback ``B · r_pull``, timed the same way; all measured in the run per seed and
+recorded (``timing``). Every method starts with the
 hand-tuned gains as its incumbent at 0 rollouts (their training loss is known: the term
 norms are taken there). The held-out batch (a separate draw of the same family, never used to
 choose) is evaluated for each new incumbent and not counted in the budget.

@@ -2,7 +2,8 @@
 
 A method sees the training loss only, through the recorder, which charges every call in
 forward-rollout equivalents (``B`` per evaluation of a candidate on the batch, ``B · r`` per
-value-and-gradient), refuses a call the budget cannot pay for, and keeps the incumbent: the
+value-and-gradient, ``B · r_tape`` per taped evaluation and ``B · r_pull`` per pullback of one,
+each ratio measured), refuses a call the budget cannot pay for, and keeps the incumbent: the
 point with the lowest finite TRAINING loss evaluated so far. The held-out loss of each
 incumbent is computed afterwards (:func:`heldout_curve`) and never seen by a method.
 """
@@ -27,21 +28,32 @@ class Recorder:
     ``many(X) -> (losses (K,), n_diverged (K,))``, ``one(x) -> (loss, n_diverged)`` and
     ``value_and_grad(x) -> ((loss, n_diverged), g)`` are the training-loss oracles (numpy in and
     out); ``x0`` the start with its known training loss ``f0`` (the incumbent at cost 0).
+    ``tape = (taped, pullback, r_tape, r_pull)``, optional: ``taped(x) -> ((loss, n_diverged),
+    handle)`` evaluates x keeping what its gradient needs, ``pullback(handle) -> g`` then gives
+    the gradient, at ``r_tape`` and ``r_pull`` forward evaluations of the batch.
     """
 
     def __init__(self, budget: float, batch: int, ratio: float, x0, f0: float,
                  many: Callable, one: Callable, value_and_grad: Optional[Callable] = None,
-                 progress: Optional[Callable[[str], None]] = None):
+                 progress: Optional[Callable[[str], None]] = None, tape: Optional[tuple] = None):
         self.budget, self.batch, self.ratio = float(budget), int(batch), float(ratio)
         self._progress, self._next_report = progress, 0.25
         self._many, self._one, self._vg = many, one, value_and_grad
+        self._taped, self._pullback, self.tape_ratio, self.pullback_ratio = (
+            (None, None, None, None) if tape is None else (tape[0], tape[1], float(tape[2]), float(tape[3])))
         self.cost = 0.0
         self.best_f, self.best_x = float(f0), np.array(x0, dtype=float)
         self.trail = [(0.0, float(f0), self.best_x.copy())]  # (cost, training loss, x) per new incumbent
-        # (value-and-gradients, forward evaluations) spent when each incumbent was found:
-        # cost = B·(r·n_grad + n_forward), so a trail can be re-costed at another r
-        self.trail_counts = [(0, 0)]
-        self.counts = dict(evaluations=0, gradients=0, nonfinite=0, diverged=0, nonfinite_gradients=0)
+        # (value-and-gradients, forward evaluations, taped evaluations, pullbacks) spent when each
+        # incumbent was found: cost = B·(r·n_grad + n_forward + r_tape·n_taped + r_pull·n_pullback),
+        # so a trail can be re-costed at other ratios (:func:`recost`)
+        self.trail_counts = [(0, 0, 0, 0)]
+        self.counts = dict(evaluations=0, gradients=0, taped=0, pullbacks=0, nonfinite=0, diverged=0,
+                           nonfinite_gradients=0)
+
+    @property
+    def can_tape(self) -> bool:
+        return self._taped is not None
 
     def affordable(self, cost: float) -> bool:
         return self.cost + cost <= self.budget * (1 + 1e-12)
@@ -69,8 +81,9 @@ class Recorder:
             if fs[i] < self.best_f - 1e-12 * abs(self.best_f):
                 self.best_f, self.best_x = float(fs[i]), np.array(xs[i], dtype=float)
                 self.trail.append((self.cost, self.best_f, self.best_x.copy()))
-                g = self.counts["gradients"]
-                self.trail_counts.append((g, self.counts["evaluations"] - g))
+                c = self.counts
+                self.trail_counts.append((c["gradients"], c["evaluations"] - c["gradients"] - c["taped"],
+                                          c["taped"], c["pullbacks"]))
         return np.where(finite, fs, np.inf)
 
     def many(self, X) -> np.ndarray:
@@ -93,11 +106,29 @@ class Recorder:
     def value_and_grad(self, x):
         self._charge(self.batch * self.ratio)
         (f, d), g = self._vg(np.asarray(x, dtype=float))
-        g = np.asarray(g, dtype=float)
         self.counts["gradients"] += 1
+        g = self._count_gradient(g)
+        return float(self._note(np.asarray(x, dtype=float)[None], [f], [d])[0]), g
+
+    def taped(self, x):
+        """``(loss, handle)``: the training loss of x, kept for :meth:`pullback`."""
+        self._charge(self.batch * self.tape_ratio)
+        (f, d), handle = self._taped(np.asarray(x, dtype=float))
+        self.counts["taped"] += 1
+        return float(self._note(np.asarray(x, dtype=float)[None], [f], [d])[0]), handle
+
+    def pullback(self, handle):
+        """The gradient at a point :meth:`taped` evaluated."""
+        self._charge(self.batch * self.pullback_ratio)
+        g = self._pullback(handle)
+        self.counts["pullbacks"] += 1
+        return self._count_gradient(g)
+
+    def _count_gradient(self, g) -> np.ndarray:
+        g = np.asarray(g, dtype=float)
         if not np.all(np.isfinite(g)):
             self.counts["nonfinite_gradients"] += 1
-        return float(self._note(np.asarray(x, dtype=float)[None], [f], [d])[0]), g
+        return g
 
 
 # --------------------------------------------------------------------------
@@ -124,23 +155,24 @@ def _two_loop(g, pairs):
     return -q
 
 
-def _armijo(rec: Recorder, x, f, g, d, lo, hi, c1: float, max_trials: int, info: dict):
-    """Backtracking along ``d`` (t = 1, ½, ¼, …; projected): the first point with
-    ``f(P(x + t d)) ≤ f + c1 gᵀ(P(x + t d) − x)``, or None after ``max_trials`` trials."""
+def _armijo(rec: Recorder, x, f, g, d, lo, hi, c1: float, max_trials: int, info: dict, tape: bool = False):
+    """Backtracking along ``d`` (t = 1, ½, ¼, …; projected): ``(x_new, f_new, handle)`` for the
+    first point with ``f(P(x + t d)) ≤ f + c1 gᵀ(P(x + t d) − x)``, or None after ``max_trials``
+    trials. ``tape``: each trial is a taped evaluation and ``handle`` its tape (else None)."""
     t = 1.0
     for _ in range(max_trials):
         x_new = _clip(x + t * d, lo, hi)
-        f_new = rec.one(x_new)
+        f_new, handle = rec.taped(x_new) if tape else (rec.one(x_new), None)
         info["line_search_trials"] += 1
         if np.isfinite(f_new) and f_new <= f + c1 * (g @ (x_new - x)):
-            return x_new
+            return x_new, f_new, handle
         t *= 0.5
     return None
 
 
 def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int = 10, c1: float = 1e-4,
              max_step: float = 1.0, max_trials: int = 12, restart_scale: float = 0.3, max_restarts: int = 1000,
-             info: Optional[dict] = None) -> None:
+             tape: bool = True, info: Optional[dict] = None) -> None:
     """Projected L-BFGS with Armijo backtracking on the training loss (see the package docstring).
 
     Active set: a variable at a bound whose negative gradient points out of the box is held
@@ -153,9 +185,16 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
     new value-and-gradient, an empty memory; the scale halves with every restart that does
     not find a new incumbent, and resets when one does) instead of stopping with budget left.
     ``max_restarts = 0`` is the plain method (it stops there).
+
+    ``tape`` (where the recorder can): every trial is a taped evaluation, and the accepted one's
+    gradient its pullback, instead of a forward evaluation per trial and a value-and-gradient at
+    the accepted point. The same iterates (the pullback's gradient is value_and_grad's to
+    round-off), for r_tape per trial and r_pull per iteration instead of 1 and r
+    (docs/results/performance.md §16: 8–9 % less per iteration at the contest's trial counts).
     """
     info = info if info is not None else {}
     info.update(iterations=0, line_search_trials=0, resets=0, restarts=0, stop="budget")
+    tape = tape and rec.can_tape
     eps = 1e-12
     rng = np.random.default_rng(seed + 7)
     x = _clip(rec.best_x.copy(), lo, hi)
@@ -167,7 +206,7 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
             g = np.where(np.isfinite(g), g, 0.0)
             held = ((x <= lo + eps) & (g > 0)) | ((x >= hi - eps) & (g < 0))
             gf = np.where(held, 0.0, g)
-            x_new = None  # the accepted point; None: stationary, non-finite or no decrease found
+            found = None  # (accepted point, its loss, its tape); None: stationary, non-finite or no decrease found
             if np.any(gf) and np.isfinite(f):
                 d = _two_loop(gf, pairs) if pairs else None
                 if d is not None:
@@ -183,12 +222,12 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
                     pairs = []
                     d = -np.sign(gf) * sigma
                 d = d * min(1.0, max_step / np.max(np.abs(d)))
-                x_new = _armijo(rec, x, f, g, d, lo, hi, c1, max_trials, info)
-                if x_new is None and pairs:  # retry along the steepest descent
+                found = _armijo(rec, x, f, g, d, lo, hi, c1, max_trials, info, tape)
+                if found is None and pairs:  # retry along the steepest descent
                     pairs = []
                     info["resets"] += 1
                     continue
-            if x_new is None:  # stationary within the trial resolution, or a kink: restart near the incumbent
+            if found is None:  # stationary within the trial resolution, or a kink: restart near the incumbent
                 if info["restarts"] >= max_restarts:
                     info["stop"] = ("nonfinite" if not np.isfinite(f) else "stationary" if not np.any(gf)
                                     else "line search failed")
@@ -201,7 +240,11 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
                 pairs = []
                 info["restarts"] += 1
                 continue
-            f_next, g_next = rec.value_and_grad(x_new)
+            x_new, f_next, handle = found
+            if handle is not None:
+                g_next = rec.pullback(handle)
+            else:
+                f_next, g_next = rec.value_and_grad(x_new)
             s, y = x_new - x, np.where(np.isfinite(g_next), g_next, 0.0) - g
             if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
                 pairs = (pairs + [(s, y)])[-memory:]
@@ -361,7 +404,15 @@ def rollouts_to_within(curve, target: float, budget: float = math.inf):
     return None
 
 
-def recost(curve, counts, batch: int, ratio: float) -> list:
-    """The same trail at another cost ratio r: ``cost = B·(r·n_grad + n_forward)`` per entry
-    (the iterates do not depend on r; only where a budget cuts the trail does)."""
-    return [(float(batch * (ratio * g + e)), f, h) for (_, f, h), (g, e) in zip(curve, counts)]
+def recost(curve, counts, batch: int, ratio: float, tape_ratio: float = 1.0,
+           pullback_ratio: Optional[float] = None) -> list:
+    """The same trail at other cost ratios: ``cost = B·(r·n_grad + n_forward + r_tape·n_taped +
+    r_pull·n_pullback)`` per entry, ``r_pull`` = r − r_tape unless given (a taped evaluation and its
+    pullback as one value-and-gradient). The iterates do not depend on the ratios; only where a
+    budget cuts the trail does. Entries of (n_grad, n_forward) read as untaped."""
+    r_pull = ratio - tape_ratio if pullback_ratio is None else pullback_ratio
+    out = []
+    for (_, f, h), c in zip(curve, counts):
+        g, e, t, p = tuple(c) + (0,) * (4 - len(c))
+        out.append((float(batch * (ratio * g + e + tape_ratio * t + r_pull * p)), f, h))
+    return out

@@ -10,6 +10,13 @@ compiled once per problem and reused for every seed (batches and term norms are 
     many(X, batch, norms)      -> (risk (K,), n_div (K,)) X: (K, P), one vmapped call
     value_and_grad(x, ...)     -> ((risk, n_div), g (P,))
     heldout_many(X, batch, n)  -> (risk (K,), n_div (K,)) on the held-out problem
+    taped(x, batch, norms)     -> ((risk, n_div), tape)   the forward pass keeping what the backward needs
+    pullback(tape)             -> g (P,)                  the backward pass alone
+
+``taped`` is ``jax.vjp`` of the loss with every control step checkpointed (``remat="step"``:
+the tape holds the per-step carries, so a taped trial costs 1.1–1.2 forwards where the
+unrematerialised tape costs 2.5–2.8, docs/results/performance.md §16); ``pullback`` gives the
+same gradient as ``value_and_grad`` (to round-off) for the backward pass's cost only.
 """
 from __future__ import annotations
 
@@ -71,7 +78,9 @@ def _summary(out):
 class Compiled:
     """The jitted losses of one problem on flat θ (see the module docstring)."""
 
-    def __init__(self, train_problem, eval_problem, tunable, weights, cfg):
+    def __init__(self, train_problem, eval_problem, tunable, weights, cfg, tape_problem=None):
+        """``tape_problem``: the training problem as ``taped`` runs it (the same one with another
+        ``remat``: same rollouts and loss); None = ``train_problem``."""
         self.problem, self.tunable, self.weights, self.cfg = train_problem, list(tunable), weights, cfg
         theta0 = transforms.init_params(train_problem.base_gains, tunable, train_problem.constraints)
         flat0, unravel = jax.flatten_util.ravel_pytree(theta0)
@@ -98,6 +107,14 @@ class Compiled:
             return (value, jnp.sum(terms["diverged"] > 0)), jax.flatten_util.ravel_pytree(g)[0]
 
         self.value_and_grad = jit(value_and_grad)
+        tape_loss = loss if tape_problem is None else trainer.make_loss(tape_problem, weights, cfg)
+
+        def taped(x, b, n):  # the pullback is a pytree of the residuals: it leaves jit as arrays
+            value, pull, terms = jax.vjp(lambda xx: tape_loss(unravel(xx), b, n), x, has_aux=True)
+            return (value, jnp.sum(terms["diverged"] > 0)), pull
+
+        self.taped = jit(taped)
+        self.pullback = jit(lambda pull: pull(jnp.ones((), jnp.result_type(float)))[0])
 
     @property
     def n_parameters(self) -> int:
@@ -116,18 +133,25 @@ class Compiled:
 
 
 def measure_ratio(comp: Compiled, batch, norms, repeats: int = 5) -> dict:
-    """r = median warm time of value-and-grad / median warm time of the forward loss, same batch
-    (interleaved repeats after one warm-up call of each)."""
+    """Costs in forward evaluations of the same batch, from median warm times (interleaved repeats
+    after one warm-up call of each): ``ratio`` r = value-and-grad / forward loss, ``tape_ratio`` =
+    taped forward / forward, ``pullback_ratio`` = pullback alone / forward."""
     x = jnp.asarray(comp.x0)
-    jax.block_until_ready(comp.one(x, batch, norms))
-    jax.block_until_ready(comp.value_and_grad(x, batch, norms))
-    tf, tg = [], []
+    calls = dict(forward=lambda: comp.one(x, batch, norms), grad=lambda: comp.value_and_grad(x, batch, norms),
+                 tape=lambda: comp.taped(x, batch, norms))
+    _, tape = calls["tape"]()
+    calls["pullback"] = lambda: comp.pullback(tape)
+    for c in calls.values():
+        jax.block_until_ready(c())
+    times = {k: [] for k in calls}
     for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(comp.one(x, batch, norms))
-        tf.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        jax.block_until_ready(comp.value_and_grad(x, batch, norms))
-        tg.append(time.perf_counter() - t)
-    f, g = float(np.median(tf)), float(np.median(tg))
-    return dict(ratio=g / f, forward_s=f, grad_s=g, repeats=repeats, forward_all_s=tf, grad_all_s=tg)
+        for k, c in calls.items():
+            t = time.perf_counter()
+            jax.block_until_ready(c())
+            times[k].append(time.perf_counter() - t)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    f = med["forward"]
+    return dict(ratio=med["grad"] / f, tape_ratio=med["tape"] / f, pullback_ratio=med["pullback"] / f,
+                forward_s=f, grad_s=med["grad"], tape_s=med["tape"], pullback_s=med["pullback"], repeats=repeats,
+                forward_all_s=times["forward"], grad_all_s=times["grad"], tape_all_s=times["tape"],
+                pullback_all_s=times["pullback"])

@@ -22,7 +22,7 @@ from tuning import argtypes as at
 DEFAULT_PROBLEM = "ups_pu_hclsmc_observer"
 FULL_PROBLEMS = ("ups_pu_hclsmc_observer", "rrc_nn_tsmc", "rrc_nn_tsmc_rates")
 READ_OFFS = (400, 2000, 8000)
-VERSION = 4  # bump when a method's rules change: older result files are then recomputed
+VERSION = 5  # bump when a method's rules change: older result files are then recomputed (5: taped trials)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -150,8 +150,12 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
     vg = lambda x: comp.value_and_grad(jnp.asarray(x), tr, n)
     budget = args.budget if budget is None else budget
     ratio = ctx.timing["ratio"] if method in M.GRADIENT_METHODS else 1.0  # r only prices value-and-gradients
+    tape = None
+    if method in M.GRADIENT_METHODS:  # taped evaluations and their pullbacks, at their measured costs
+        tape = (lambda x: comp.taped(jnp.asarray(x), tr, n), comp.pullback,
+                ctx.timing["tape_ratio"], ctx.timing["pullback_ratio"])
     rec = M.Recorder(budget, args.batch, ratio, comp.x0, ctx.f0, many, one_s, vg,
-                     progress=lambda msg: log(f"      {method}: {msg}"))
+                     progress=lambda msg: log(f"      {method}: {msg}"), tape=tape)
     info = {}
     t0 = time.perf_counter()
     kw = dict(sigma=args.sigma, info=info)
@@ -162,7 +166,8 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
     curve, heldout_diverged = M.heldout_curve(rec.trail, lambda X: comp.heldout_many(jnp.asarray(X), ho, n), chunk)
     log(f"    {method:13s} spent {rec.cost:7.0f}/{budget:g}: training {ctx.f0:.4g} -> {rec.best_f:.4g}, "
         f"held-out {curve[0][2]:.4g} -> {curve[-1][2]:.4g}; {len(rec.trail) - 1} incumbents, "
-        f"{rec.counts['evaluations']} evaluations, {rec.counts['gradients']} gradients, "
+        f"{rec.counts['evaluations']} evaluations ({rec.counts['taped']} taped), {rec.counts['gradients']} "
+        f"value-and-gradients, {rec.counts['pullbacks']} pullbacks, "
         f"{rec.counts['diverged']} with a diverged rollout, {rec.counts['nonfinite']} non-finite; {run_s:.0f} s")
     counts = dict(rec.counts, heldout_incumbents=len(curve), heldout_diverged=sum(k > 0 for k in heldout_diverged))
     return dict(budget=budget, curve=curve, heldout_diverged=heldout_diverged, trail_counts=rec.trail_counts,
@@ -226,7 +231,8 @@ TARGET_RATIO = 3.0  # the issue's target cost of one tuning iteration, in forwar
 
 def counterfactual(results: dict, summary: dict, budget: float, batch: int, high_dim: bool) -> dict | None:
     """The gradient trails re-costed (:func:`methods.recost`): rollouts to 10 % had one
-    value-and-gradient cost r = 3 forward evaluations, and per seed the break-even r at which the
+    value-and-gradient cost r = 3 forward evaluations (a taped trial 1, its pullback 2), and per
+    seed the break-even r at which the
     gradient's rollouts to 10 % would equal the goal's share of CMA-ES's (None where either never
     gets there). Exact for the iterates run; a run cut short by the budget at the measured r
     would have run further at a smaller r (so these are upper bounds on the cost)."""
@@ -243,10 +249,12 @@ def counterfactual(results: dict, summary: dict, budget: float, batch: int, high
         if i is None:
             at3.append(None), breakeven.append(None)
             continue
-        g, e = run["trail_counts"][i]
-        at3.append(float(batch * (TARGET_RATIO * g + e)))
+        g, e, t, p = tuple(run["trail_counts"][i]) + (0,) * (4 - len(run["trail_counts"][i]))
+        # at ratio R a value-and-gradient costs R, a taped trial 1 and its pullback R − 1 (one
+        # value-and-gradient in two parts): cost(R) = B·(R·(g + p) + e + t − p)
+        at3.append(float(batch * (TARGET_RATIO * (g + p) + e + t - p)))
         c = None if cma is None else cma["per_seed"]["rollouts_to_10pct"][s]
-        breakeven.append(None if c is None or g == 0 else float((factor * c / batch - e) / g))
+        breakeven.append(None if c is None or g + p == 0 else float((factor * c / batch - e - t + p) / (g + p)))
     med = lambda v: json_float(np.median([x if x is not None else math.inf for x in v]))
     return dict(ratio=TARGET_RATIO, rollouts_to_10pct=med(at3), per_seed_rollouts_to_10pct=at3,
                 break_even_ratio_per_seed=breakeven,
@@ -289,8 +297,11 @@ def main(argv=None) -> int:
         cp = PR.PROBLEMS[pname]
         horizon = cp.horizon if args.horizon is None else args.horizon
         setup, argv_cli = PR.build(cp, horizon, args.batch, args.eval_batch, grad_mode=args.grad_mode)
+        # the taped trials checkpoint every control step (same rollouts and loss, a smaller tape)
+        tape_setup, _ = PR.build(cp, horizon, args.batch, args.eval_batch, remat="step", grad_mode=args.grad_mode)
         # building is cheap: jax.jit compiles at the first call
-        comp = PR.Compiled(setup.train_problem, setup.eval_problem, setup.tunable, setup.weights, setup.cfg)
+        comp = PR.Compiled(setup.train_problem, setup.eval_problem, setup.tunable, setup.weights, setup.cfg,
+                           tape_problem=tape_setup.train_problem)
         results, seeds, compiled_note = {m: {} for m in methods}, {}, False
         budgets = {m: method_budget(m, comp.n_parameters, args.budget) for m in methods}
         log(f"[{pname}] {cp.doc}; {comp.n_parameters} parameters, population/chunk "
@@ -318,8 +329,10 @@ def main(argv=None) -> int:
                     t = time.perf_counter()
                     tm = seeds[seed].timing
                     log(f"  seed {seed}: one value-and-gradient = {tm['ratio']:.2f} forward evaluations of the "
-                        f"batch ({tm['grad_s'] * 1e3:.0f} / {tm['forward_s'] * 1e3:.0f} ms, median of "
-                        f"{tm['repeats']}); {time.perf_counter() - t:.0f} s incl. compiling")
+                        f"batch, a taped one {tm['tape_ratio']:.2f}, its pullback {tm['pullback_ratio']:.2f} "
+                        f"({tm['grad_s'] * 1e3:.0f} / {tm['tape_s'] * 1e3:.0f} / {tm['pullback_s'] * 1e3:.0f} / "
+                        f"{tm['forward_s'] * 1e3:.0f} ms, medians of {tm['repeats']}); "
+                        f"{time.perf_counter() - t:.0f} s incl. compiling")
                 data = run_one(m, comp, seeds[seed], args, seed, log, budgets[m])
                 data.update(run_hash=h, description=desc)
                 write_json(path, data)
@@ -341,8 +354,13 @@ def main(argv=None) -> int:
             method_info={m: [results[m][s]["info"] for s in range(args.seeds)] for m in methods},
             gradient_cost=dict(
                 ratio_per_seed=[grad_runs[s]["ratio"] for s in range(args.seeds)] if grad_runs else None,
+                tape_ratio_per_seed=[grad_runs[s]["timing"].get("tape_ratio") for s in range(args.seeds)]
+                if grad_runs else None,
+                pullback_ratio_per_seed=[grad_runs[s]["timing"].get("pullback_ratio") for s in range(args.seeds)]
+                if grad_runs else None,
                 timing_per_seed=[grad_runs[s]["timing"] for s in range(args.seeds)] if grad_runs else None,
-                definition="median warm time of the jitted value-and-gradient / median warm time of the jitted "
+                definition="median warm time of the jitted value-and-gradient (tape_ratio: taped forward, "
+                           "remat=step; pullback_ratio: the pullback alone) / median warm time of the jitted "
                            "forward loss of the same training batch (5 interleaved repeats)"),
             curves={m: [results[m][s]["curve"] for s in range(args.seeds)] for m in methods},
             runs_wall_s={m: [results[m][s]["run_s"] for s in range(args.seeds)] for m in methods},

@@ -37,14 +37,18 @@ def problem_table(name: str, p: dict, read_offs) -> str:
              f"horizon {p['horizon']:g} s, training batch {p['batch']}, held-out batch {p['eval_batch']}, "
              f"CMA-ES population (and black-box chunk) {p['popsize']}.", ""]
     if ratio:
-        lines += [f"Measured cost of one value-and-gradient r = {', '.join(f'{r:.1f}' for r in ratio)} forward "
-                  f"evaluations of the batch (per seed).", ""]
+        tape = p["gradient_cost"].get("tape_ratio_per_seed")
+        pull = p["gradient_cost"].get("pullback_ratio_per_seed")
+        both = (f"; a taped trial r_tape = {', '.join(f'{r:.2f}' for r in tape)}, its pullback r_pull = "
+                f"{', '.join(f'{r:.1f}' for r in pull)}") if tape and None not in tape else ""
+        lines += [f"Measured cost of one value-and-gradient r = {', '.join(f'{r:.1f}' for r in ratio)}{both} "
+                  f"forward evaluations of the batch (per seed).", ""]
     lines += rows + [""]
     fails = p["failures"]
     lines += ["Failures over the whole run (sum over seeds): " + "; ".join(
         f"{m}: {sum(v['evaluations'])} evaluations, {sum(v['diverged'])} with a diverged rollout, "
         f"{sum(v['nonfinite'])} non-finite" + (f", {sum(v['nonfinite_gradients'])} non-finite gradients"
-                                               if sum(v['gradients']) else "")
+                                               if sum(v['gradients']) + sum(v.get('pullbacks', [0])) else "")
         + f"; held out: {sum(v['heldout_diverged'])} of {sum(v['heldout_incumbents'])} incumbents with a "
           f"diverged rollout"
         for m, v in fails.items()) + ".", ""]
@@ -63,7 +67,8 @@ def problem_table(name: str, p: dict, read_offs) -> str:
                   f"({min(tr)}–{max(tr)} line-search trials, {min(rs)}–{max(rs)} restarts; stops: "
                   f"{', '.join(sorted({i.get('stop', '?') for i in info}))})."]
     if cf:
-        lines += [f"Re-costed at r = {cf['ratio']:g} (the issue's target; same iterates): rollouts to 10 % "
+        lines += [f"Re-costed at r = {cf['ratio']:g} (the issue's target, a taped trial at 1 and its pullback at "
+                  f"{cf['ratio'] - 1:g}; same iterates): rollouts to 10 % "
                   f"{_r10(cf['rollouts_to_10pct'])}. Break-even r for the goal against CMA-ES (median over "
                   f"seeds): {_break_even(cf['break_even_ratio'])} (per seed: "
                   f"{', '.join(_break_even(v) for v in cf['break_even_ratio_per_seed'])}; none = the "
@@ -95,15 +100,18 @@ search on the training loss (no learning rate to sweep: step 1 along the curvatu
 direction, halved until the sufficient-decrease test holds; the first step, and the first after a reset
 of the memory, is the steepest descent of the box |Δθ|∞ ≤ σ = 0.3, −σ·sign(g); every step capped at
 |Δθ|∞ ≤ 1; where the search fails along the steepest descent too — a kink of the piecewise-smooth loss — it restarts from the incumbent perturbed by 0.3σ·N(0, I),
-the scale halved after every restart that found nothing, instead of stopping with budget left); `cma_es` = `cma` with σ0 = 0.3 and its default
+the scale halved after every restart that found nothing, instead of stopping with budget left; each trial
+is evaluated with its tape — `jax.vjp` of the loss, every control step checkpointed — so that the accepted
+trial's gradient costs the backward pass only); `cma_es` = `cma` with σ0 = 0.3 and its default
 population, one vmapped call per generation; `random_search` = P(σ·N(0, I)) around the start in the same
 chunks; `tpe` = Optuna's multivariate TPE with a constant liar in the box |θ| ≤ 1 (clipped to the bounds),
 the start told to it as a known trial.
 
 Cost, in forward-rollout equivalents: an evaluation of a candidate on the training batch of B rollouts
-costs B, a line-search trial B, a value-and-gradient r·B with r measured in the run (median of 5 warm
-repeats of the jitted value-and-gradient over the median of the jitted forward loss of the same batch,
-per seed; listed per problem below). Read-offs: the held-out loss of the incumbent chosen by TRAINING
+costs B, a value-and-gradient r·B, a taped line-search trial r_tape·B and the pullback of an accepted
+one r_pull·B, each ratio measured in the run (median of 5 interleaved warm repeats of the jitted call
+over the median of the jitted forward loss of the same batch, per seed; listed per problem below; a
+value-and-gradient is paid at the start and after each restart). Read-offs: the held-out loss of the incumbent chosen by TRAINING
 loss after spending B rollouts (never a minimum over held-out values); "to 10 %" = the first cost at which
 that held-out loss is within 10 % of the lowest held-out loss any method's incumbent reaches on the same
 seed (same batches for all methods) up to the largest budget; medians over seeds count "never" as +∞.
