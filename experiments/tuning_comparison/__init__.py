@@ -39,9 +39,9 @@ Methods (:mod:`.methods`):
 
 Cost in forward-rollout equivalents: a black-box evaluation of the batch costs ``B``; a
 value-and-gradient ``B · r`` where ``r`` = median warm time of the jitted value-and-gradient /
-median warm time of the jitted forward loss of the same batch; a taped trial ``B · r_tape``
-and its pullback ``B · r_pull``, timed the same way; all measured in the run per seed and
-recorded (``timing``). Every method starts with the
+median warm time of the jitted forward loss of the same batch; a taped trial
+``B · max(1, r_tape)`` and its pullback ``B · r_pull``, timed the same way; all measured in
+the run per seed and recorded (``timing``). Every method starts with the
 hand-tuned gains as its incumbent at 0 rollouts (their training loss is known: the term
 norms are taken there). The held-out batch (a separate draw of the same family, never used to
 choose) is evaluated for each new incumbent and not counted in the budget.

@@ -151,9 +151,12 @@ def run_one(method: str, comp, ctx, args, seed: int, log=print, budget: float | 
     budget = args.budget if budget is None else budget
     ratio = ctx.timing["ratio"] if method in M.GRADIENT_METHODS else 1.0  # r only prices value-and-gradients
     tape = None
-    if method in M.GRADIENT_METHODS:  # taped evaluations and their pullbacks, at their measured costs
+    if method in M.GRADIENT_METHODS:
+        # taped evaluations and their pullbacks at their measured costs, a taped one at least an
+        # evaluation's B (the checkpointed program can time below the plain forward loss: the
+        # black-box methods are not offered it, so the gradient is not charged less for it)
         tape = (lambda x: comp.taped(jnp.asarray(x), tr, n), comp.pullback,
-                ctx.timing["tape_ratio"], ctx.timing["pullback_ratio"])
+                max(1.0, ctx.timing["tape_ratio"]), ctx.timing["pullback_ratio"])
     rec = M.Recorder(budget, args.batch, ratio, comp.x0, ctx.f0, many, one_s, vg,
                      progress=lambda msg: log(f"      {method}: {msg}"), tape=tape)
     info = {}

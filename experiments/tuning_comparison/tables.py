@@ -108,8 +108,8 @@ chunks; `tpe` = Optuna's multivariate TPE with a constant liar in the box |θ| �
 the start told to it as a known trial.
 
 Cost, in forward-rollout equivalents: an evaluation of a candidate on the training batch of B rollouts
-costs B, a value-and-gradient r·B, a taped line-search trial r_tape·B and the pullback of an accepted
-one r_pull·B, each ratio measured in the run (median of 5 interleaved warm repeats of the jitted call
+costs B, a value-and-gradient r·B, a taped line-search trial max(1, r_tape)·B and the pullback of an
+accepted one r_pull·B, each ratio measured in the run (median of 5 interleaved warm repeats of the jitted call
 over the median of the jitted forward loss of the same batch, per seed; listed per problem below; a
 value-and-gradient is paid at the start and after each restart). Read-offs: the held-out loss of the incumbent chosen by TRAINING
 loss after spending B rollouts (never a minimum over held-out values); "to 10 %" = the first cost at which
