@@ -188,8 +188,8 @@ def gradient(rec: Recorder, lo, hi, seed: int, sigma: float = 0.3, memory: int =
 
     ``tape`` (where the recorder can): every trial is a taped evaluation, and the accepted one's
     gradient its pullback, instead of a forward evaluation per trial and a value-and-gradient at
-    the accepted point. The same iterates (the pullback's gradient is value_and_grad's to
-    round-off), for r_tape per trial and r_pull per iteration instead of 1 and r
+    the accepted point. The same iterates up to round-off (the pullback's gradient is
+    value_and_grad's to round-off, which a long trail on a kinked loss can amplify), for r_tape per trial and r_pull per iteration instead of 1 and r
     (docs/results/performance.md §16: 8–9 % less per iteration at the contest's trial counts).
     """
     info = info if info is not None else {}
@@ -413,6 +413,11 @@ def recost(curve, counts, batch: int, ratio: float, tape_ratio: float = 1.0,
     r_pull = ratio - tape_ratio if pullback_ratio is None else pullback_ratio
     out = []
     for (_, f, h), c in zip(curve, counts):
-        g, e, t, p = tuple(c) + (0,) * (4 - len(c))
+        g, e, t, p = counts4(c)
         out.append((float(batch * (ratio * g + e + tape_ratio * t + r_pull * p)), f, h))
     return out
+
+
+def counts4(c) -> tuple:
+    """A trail entry's (n_grad, n_forward, n_taped, n_pullback); a two-entry one is untaped."""
+    return tuple(c) + (0,) * (4 - len(c))

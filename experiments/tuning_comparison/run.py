@@ -252,10 +252,10 @@ def counterfactual(results: dict, summary: dict, budget: float, batch: int, high
         if i is None:
             at3.append(None), breakeven.append(None)
             continue
-        g, e, t, p = tuple(run["trail_counts"][i]) + (0,) * (4 - len(run["trail_counts"][i]))
+        g, e, t, p = M.counts4(run["trail_counts"][i])
         # at ratio R a value-and-gradient costs R, a taped trial 1 and its pullback R − 1 (one
-        # value-and-gradient in two parts): cost(R) = B·(R·(g + p) + e + t − p)
-        at3.append(float(batch * (TARGET_RATIO * (g + p) + e + t - p)))
+        # value-and-gradient in two parts, recost's default): cost(R) = B·(R·(g + p) + e + t − p)
+        at3.append(M.recost([run["curve"][i]], [run["trail_counts"][i]], batch, TARGET_RATIO)[0][0])
         c = None if cma is None else cma["per_seed"]["rollouts_to_10pct"][s]
         breakeven.append(None if c is None or g + p == 0 else float((factor * c / batch - e - t + p) / (g + p)))
     med = lambda v: json_float(np.median([x if x is not None else math.inf for x in v]))
