@@ -105,9 +105,12 @@ def test_resume_equals_uninterrupted_run(tmp_path):
                                      checkpoint_path=str(tmp_path / "a.npz"))
     ck = str(tmp_path / "b.npz")
     trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False, checkpoint_path=ck, stop_after=3)
-    resumed, st_res, _ = trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False,
-                                       checkpoint_path=ck, resume=True)
+    resumed, st_res, info = trainer.train(prob, ["kp", "kd"], batch, weights, cfg, progress=False,
+                                          checkpoint_path=ck, resume=True)
     assert st_res.step == 8
+    # the resumed call times its own 5 iterations (the CLI's cost per iteration once divided this
+    # call's time by the whole history's 8 - 1)
+    assert len(info["iteration_s"]) == 5 and all(t > 0 for t in info["iteration_s"])
     np.testing.assert_array_equal(resumed.kp, full.kp)
     np.testing.assert_array_equal(resumed.kd, full.kd)
     np.testing.assert_array_equal(st_res.history, st_full.history)

@@ -65,6 +65,19 @@ def test_cli_writes_everything_with_limits_and_both_heldout_sets(first_run):
     omega = m["limits"]["design_variables"]["omega"]
     assert max(omega["value"]) <= 200.0 and omega["hi"] == [200.0] * 3  # 0.2/dt at dt = 1 ms
     assert m["gradients"]["iterations"] == 2
+    # cost per iteration: the median of the iterations after the first (which compiles) over the
+    # median of the forwards timed before and after training
+    t = m["timing"]
+    assert len(t["iteration_times_s"]) == 2 and t["iteration_s"] == t["iteration_times_s"][1]
+    assert len(t["forward_times_s"]) == 2 * cli.FORWARD_REPEATS
+    assert t["forward_rollout_batch_s"] == pytest.approx(np.median(t["forward_times_s"]), rel=1e-12)
+    assert m["iteration_cost_over_forward"] == pytest.approx(t["iteration_s"] / t["forward_rollout_batch_s"], rel=1e-12)
+
+
+def test_iteration_cost_is_the_median_after_the_compiling_first_and_none_without_two():
+    assert cli.iteration_seconds([30.0, 1.0, 5.0, 2.0]) == 2.0
+    assert cli.iteration_seconds([30.0, 1.5]) == 1.5
+    assert cli.iteration_seconds([30.0]) is None and cli.iteration_seconds([]) is None
 
 
 def test_run_restarted_from_its_config_gives_the_same_result(first_run, tmp_path):
@@ -201,3 +214,13 @@ def test_build_setup_is_the_cli_rules():
     args = cli.build_parser().parse_args(["--robot", "linear_limited", "--controller", "ctc", "--tune", "nope"])
     with pytest.raises(ValueError, match="argument --tune: unknown gain 'nope'"):
         cli.build_setup(args)
+
+
+def test_one_iteration_run_reports_its_cost_as_not_timed(tmp_path, capsys):
+    argv = list(TINY)
+    argv[argv.index("--iterations") + 1] = "1"
+    assert cli.main(argv + ["--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["iteration_cost_over_forward"] is None and m["timing"]["iteration_s"] is None
+    assert m["rollouts_forward_equivalent"] is None
+    assert "one iteration: not timed" in capsys.readouterr().out

@@ -17,9 +17,10 @@ import argparse
 import functools
 import math
 import os
+import statistics
 import sys
 import time
-from typing import Any, NamedTuple, Optional
+from typing import Any, NamedTuple, Optional, Sequence
 
 from tuning import argtypes as at
 
@@ -445,22 +446,23 @@ def main(argv=None) -> int:
                   compiler_options=trainer.compiler_options())
     placed = P.place(train_batch, mesh)
     fwd(train_problem.base_gains, placed).block_until_ready()
-    times = []
-    for _ in range(FORWARD_REPEATS):  # a median: one timed call varied by ±30 % between runs (measured)
-        ts = time.perf_counter()
-        fwd(train_problem.base_gains, placed).block_until_ready()
-        times.append(time.perf_counter() - ts)
-    forward_s = float(np.median(times))
+    forward_times = _timed_calls(fwd, (train_problem.base_gains, placed), FORWARD_REPEATS)
     phases["forward_timing_s"] = time.perf_counter() - t_start - sum(phases.values())
 
     t_train = time.perf_counter()
     gains, state, info = trainer.train(
         train_problem, tunable, placed, weights, cfg,
         checkpoint_path=ckpt, resume=args.resume, run_description=description, mesh=mesh)
-    iteration_s = (info["wall_time_s"] - (info["first_iteration_s"] or 0.0)) / max(len(state.history) - 1, 1)
+    # as many forwards again after training, so that a drift of the machine's speed during the run
+    # reaches both medians (two runs of one configuration gave forwards 1.6x apart, performance.md §8)
+    t_fwd = time.perf_counter()
+    forward_times += _timed_calls(fwd, (train_problem.base_gains, placed), FORWARD_REPEATS)
+    phases["forward_timing_s"] += time.perf_counter() - t_fwd
+    forward_s = float(np.median(forward_times))
+    iteration_s = iteration_seconds(info["iteration_s"])
 
     print("evaluating the tuned gains on the held-out sets ...", flush=True)
-    phases["training_s"] = time.perf_counter() - t_train  # with the loss-term normalisation's rollout
+    phases["training_s"] = t_fwd - t_train  # with the loss-term normalisation's rollout
     t_after = time.perf_counter()
     after = {k: rollers[k](gains, b) for k, (pr, b) in heldout.items()}
     phases["heldout_after_s"] = _elapsed(t_after, after)
@@ -473,7 +475,7 @@ def main(argv=None) -> int:
     margins = transforms.bound_margins(gains, train_problem.base_gains, train_problem.constraints)
     total_s = time.perf_counter() - t_start
     phases["figures_s"] = total_s - sum(phases.values())  # held-out statistics (figures are drawn after)
-    ratio = iteration_s / forward_s if forward_s > 0 else None
+    ratio = iteration_s / forward_s if iteration_s is not None and forward_s > 0 else None
     report.write_json(os.path.join(out, "tuned_gains.json"), dict(
         robot=args.robot, controller=args.controller, gains=transforms.gains_to_json(gains),
         tuned=tunable, sign_eps=sign_eps))
@@ -503,6 +505,7 @@ def main(argv=None) -> int:
         wall_time_s=total_s,
         timing=dict(forward_rollout_batch_s=forward_s, iteration_s=iteration_s,
                     first_iteration_s=info["first_iteration_s"], devices=1 if mesh is None else mesh.size,
+                    forward_times_s=forward_times, iteration_times_s=info["iteration_s"],
                     phases_s=phases),
     )
     if args.robot == "ups_pu":
@@ -520,8 +523,30 @@ def main(argv=None) -> int:
               f"p95 {_fmt(b['p95_stable_error'])} -> {_fmt(a['p95_stable_error'])}; peak demand "
               f"{_fmt(b['peak_demand'])} -> {_fmt(a['peak_demand'])} {spec.actuator_unit}; diverged "
               f"{b['n_diverged']} -> {a['n_diverged']} of {a['n']}")
-    print(f"one iteration = {ratio:.2f} × a forward rollout of the batch; {total_s:.0f} s; wrote {out}/")
+    cost = ("one iteration: not timed (a run's first iteration compiles; the cost needs two)" if ratio is None
+            else f"one iteration = {ratio:.2f} × a forward rollout of the batch")
+    print(f"{cost}; {total_s:.0f} s; wrote {out}/")
     return 0
+
+
+def _timed_calls(fn, args, repeats: int) -> list:
+    """Wall seconds of ``repeats`` blocking calls of a compiled, warm ``fn(*args)``."""
+    import jax
+
+    times = []
+    for _ in range(repeats):
+        ts = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - ts)
+    return times
+
+
+def iteration_seconds(times: Sequence[float]) -> Optional[float]:
+    """One tuning iteration's cost: the median of this process's iteration times after the first
+    (which compiles); None with fewer than two. A median, as the forward's, so that a checkpoint
+    write or a slow moment moves neither. Only this process's iterations count: a resumed run's
+    history also holds the iterations before the resume, which it did not time."""
+    return float(statistics.median(times[1:])) if len(times) > 1 else None
 
 
 def device_count(spec: str, size: int, available: int) -> int:

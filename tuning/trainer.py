@@ -345,6 +345,7 @@ def train(
                                   for k in ("theta", "opt_state", "best_theta")})
     t0 = time.perf_counter()
     compile_s = None
+    iteration_s = []  # this call's iterations, each from its update to its checkpoint (the first compiles)
     theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied = state
     history = list(history)
     last = cfg.iterations if stop_after is None else min(cfg.iterations, step + stop_after)
@@ -366,6 +367,7 @@ def train(
         if checkpoint_path and (step % cfg.checkpoint_every == 0 or step == last):
             save_checkpoint(checkpoint_path, TrainState(theta, opt_state, step, history, skipped, best_theta,
                                                         best_value, nonfinite_applied), run_id, norms)
+        iteration_s.append(time.perf_counter() - ts)
     state = TrainState(theta, opt_state, step, history, skipped, best_theta, best_value, nonfinite_applied)
     gains = transforms.to_gains(best_theta, problem.base_gains, problem.constraints)
     if mesh is not None:
@@ -373,5 +375,6 @@ def train(
         # would compile again for the other input sharding (measured: 36 s for the 3-RRC's)
         gains = jax.device_get(gains)
     info = dict(norms=norms, run_id=run_id, wall_time_s=time.perf_counter() - t0,
-                first_iteration_s=compile_s, skipped=skipped, nonfinite_applied=nonfinite_applied)
+                first_iteration_s=compile_s, iteration_s=iteration_s, skipped=skipped,
+                nonfinite_applied=nonfinite_applied)
     return gains, state, info
