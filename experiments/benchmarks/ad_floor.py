@@ -259,7 +259,7 @@ def _row(batch: int, options: str, steps: int, repeats: int, variants) -> list[d
         t0 = time.perf_counter()
         calls[name] = (jax.jit(fn).lower(*args).compile(copt), args)
         info[name] = dict(compile_s=time.perf_counter() - t0, kernels=kernel_launches(calls[name][0]))
-    ref = calls["jax"][0](*args) if "jax" in calls else jax.value_and_grad(make_loss("jax", steps))(*args)
+    ref = calls["jax"][0](*args)  # main always times "jax": the reference gradient
     for name in variants:
         info[name]["grad_rel_diff"] = diff = max_rel_diff(calls[name][0](*args)[1], ref[1])
         if not diff <= GRAD_TOL:
