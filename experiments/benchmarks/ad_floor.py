@@ -266,8 +266,9 @@ def _row(batch: int, options: str, steps: int, repeats: int, variants) -> list[d
             raise RuntimeError(f"variant {name!r}: gradient differs from JAX's by {diff:.3g} relative (> {GRAD_TOL})")
     wall, cpu = interleaved(calls, repeats)
     fwd = median(wall["forward"])
+    k_fwd = info["forward"]["kernels"]
     return [dict(batch=batch, options=options, variant=name, wall_s=median(wall[name]), cpu_s=median(cpu[name]),
-                 over_forward=median(wall[name]) / fwd, kernels_over_forward=info[name]["kernels"] / info["forward"]["kernels"],
+                 over_forward=median(wall[name]) / fwd, kernels_over_forward=info[name]["kernels"] / k_fwd,
                  **info[name]) for name in calls]
 
 
@@ -300,7 +301,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--horizon", type=at.finite_positive_float, default=0.5, help="simulated seconds; default 0.5")
     ap.add_argument("--options", type=at.name_list(OPTIONS, allow_empty=False), default=OPTIONS,
                     help="compile options: XLA's defaults and/or the trainer's; default both")
-    ap.add_argument("--variants", type=at.name_list(VARIANTS, allow_empty=False), default=VARIANTS, help="comma list; default all")
+    ap.add_argument("--variants", type=at.name_list(VARIANTS, allow_empty=False), default=VARIANTS,
+                    help="comma list; default all")
     ap.add_argument("--repeats", type=at.positive_int, default=15, help="interleaved timed rounds; default 15")
     ap.add_argument("--out", default=os.path.join("results", "ad_floor"))
     args = ap.parse_args(argv)
@@ -317,12 +319,13 @@ def main(argv=None) -> dict:
             rows += _row(batch, options, steps, args.repeats, variants)
     os.makedirs(args.out, exist_ok=True)
     _plot(rows, os.path.join(args.out, "ad_floor.png"))
-    lines = ["| batch | options | program | wall [ms] | ÷ forward | kernels (÷ forward) | compile [s] | gradient vs JAX |",
-             "|---:|---|---|---:|---:|---:|---:|---:|"]
+    lines = ["| batch | options | program | wall [ms] | ÷ forward | kernels (÷ forward) | compile [s] "
+             "| gradient vs JAX |", "|---:|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         diff = f"{r['grad_rel_diff']:.1e}" if "grad_rel_diff" in r else "-"
         lines.append(f"| {r['batch']} | {r['options']} | {r['variant']} | {r['wall_s'] * 1e3:.2f} | "
-                     f"{r['over_forward']:.2f} | {r['kernels']} ({r['kernels_over_forward']:.2f}) | {r['compile_s']:.1f} | {diff} |")
+                     f"{r['over_forward']:.2f} | {r['kernels']} ({r['kernels_over_forward']:.2f}) | "
+                     f"{r['compile_s']:.1f} | {diff} |")
     metrics = dict(config=dict(horizon=args.horizon, steps=steps, dt=DT, dtype="float64", repeats=args.repeats,
                                n_parameters=9, devices=len(jax.devices())),
                    machine=machine_info(), rows=rows, figure=os.path.join(args.out, "ad_floor.png"))
