@@ -1,4 +1,4 @@
-"""experiments.benchmarks.ad_floor: the toy loop's hand-written and implicit adjoints give JAX's
+"""experiments.benchmarks.ad_floor: every variant of the toy loop's adjoint gives JAX's
 gradient (to 1e-12 relative) and central differences' (to 1e-6); the benchmark refuses a variant
 whose gradient is wrong, and writes its table, figure and metrics."""
 import json
@@ -23,7 +23,7 @@ def test_hand_written_acceleration_pullback_equals_jax_vjp(seed):
     assert_close(A._accel_implicit_vjp(q, v, u, ab), want, rtol=1e-12, what="implicit pullback")
 
 
-@pytest.mark.parametrize("variant", ["jax_step", "implicit", "hand"])
+@pytest.mark.parametrize("variant", ["jax_step", "packed", "implicit", "rk4_jax", "rk4_implicit", "hand"])
 def test_closed_loop_gradient_of_every_variant_matches_jax_and_central_differences(variant):
     theta, x0, ref = A.batch_inputs(3, seed=2)
     theta = theta + 0.3 * jax.random.normal(jax.random.PRNGKey(5), (9,))  # away from the symmetric start

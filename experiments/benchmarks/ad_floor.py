@@ -1,5 +1,5 @@
 """``python -m experiments.benchmarks.ad_floor``: what one gradient costs, in forward rollouts, for the
-smallest nonlinear closed loop built like the library's, differentiated three ways.
+smallest nonlinear closed loop built like the library's, differentiated seven ways.
 
 Issue #14 asks for one tuning step ≤ 3 forward rollouts of the same batch (r ≤ 3); the library's
 closed loops give r = 4.3–7 at the contest's batch 8 in float64 (docs/results/performance.md
@@ -23,8 +23,17 @@ The variants (same values; the gradient of each is checked against ``jax`` befor
 ``implicit``  a ``custom_vjp`` of the acceleration ``a = M⁻¹(u − h)``: ``μ = M⁻¹ ā`` with the same
               factors, then JAX through M's and h's entries only (``ū = μ``, ``(q̄, q̇̄) = −∂(μ·(M a + h))``
               at fixed a, μ) — §9's ``implicit_vjp`` of the 3UPS/PU in miniature;
-``hand``      a ``custom_vjp`` of the whole control step (law, four RK4 stages, loss term), written out:
-              the stages recomputed, the RK4 adjoint stage by stage, the entries' partials by hand.
+``packed``    JAX's pullback of the step, its residuals packed into one flat array per step
+              (``custom_vjp`` around ``jax.vjp``, ``ravel_pytree``): one stacked buffer in the scan
+              instead of one per residual;
+``rk4_jax``   a ``custom_vjp`` of the whole control step: the stages recomputed, the RK4 adjoint stage by
+              stage and the law's partials written out, each stage's pullback of q̈ by ``jax.vjp``;
+``rk4_implicit``  the same with the stage pullback of ``implicit``;
+``hand``      the same with the stage pullback written out too (the entries' partials by hand): the whole
+              step's adjoint by hand.
+
+``rk4_jax`` → ``rk4_implicit`` → ``hand`` change one thing each, so the steps between them say where a
+hand-written adjoint's saving comes from.
 
 Each row: a forward loss and each variant's ``value_and_grad``, compiled apart (compile time
 reported), timed interleaved (``block_until_ready``), r = median wall / the forward's median wall,
@@ -44,7 +53,7 @@ import time
 from experiments.benchmarks.harness import interleaved, kernel_launches, machine_info, max_rel_diff, median, report
 from tuning import argtypes as at
 
-VARIANTS = ("jax", "jax_step", "implicit", "hand")
+VARIANTS = ("jax", "jax_step", "packed", "implicit", "rk4_jax", "rk4_implicit", "hand")
 OPTIONS = ("default", "trainer")  # XLA's compile options, or tuning.trainer.compiler_options()
 DT = 1e-3
 GRAD_TOL = 1e-10  # relative agreement every variant's gradient must have with JAX's
@@ -164,7 +173,16 @@ def plain_step(theta, x, t, ref, acc=accel):
     return _rk4(acc, x, u)[0], jnp.sum(e ** 2)
 
 
-def _hand_step():
+def _jax_accel_vjp(q, v, u, ab):
+    """``(q̄, q̇̄, ū)`` of ``ab · q̈(q, q̇, u)`` by ``jax.vjp``."""
+    import jax
+
+    return jax.vjp(accel, q, v, u)[1](ab)
+
+
+def _whole_step(accel_vjp):
+    """``custom_vjp`` of the whole control step: RK4 adjoint and law partials by hand, each stage's
+    pullback of q̈ by ``accel_vjp(q, v, u, ā) -> (q̄, q̇̄, ū)``."""
     import jax
     import jax.numpy as jnp
 
@@ -180,7 +198,7 @@ def _hand_step():
         _, (y2, y3, y4) = _rk4(acc, x, u)
 
         def stage(y, kb):  # cotangent of k = (y_v, q̈(y)) back to y, and its ū
-            qb, vb, ub = _accel_vjp(y[:3], y[3:], u, kb[3:])
+            qb, vb, ub = accel_vjp(y[:3], y[3:], u, kb[3:])
             return jnp.concatenate([qb, vb + kb[:3]]), ub
 
         # x1 = x + dt/6 (k1 + 2k2 + 2k3 + k4), y2 = x + dt/2 k1, y3 = x + dt/2 k2, y4 = x + dt k3
@@ -202,6 +220,35 @@ def _hand_step():
     return step
 
 
+def _packed(fn):
+    """``fn`` with JAX's pullback, its residuals (the ``jax.vjp`` closure's floating leaves) raveled into
+    one flat array, so that ``lax.scan`` stacks one buffer per step instead of one per residual. The
+    closure's structure is static; the forward pass records it for the backward one."""
+    import jax
+    import jax.numpy as jnp
+    from jax.flatten_util import ravel_pytree
+
+    static = {}
+
+    def fwd(*args):
+        out, pull = jax.vjp(fn, *args)
+        leaves, treedef = jax.tree_util.tree_flatten(pull)
+        floating = tuple(jnp.issubdtype(jnp.result_type(x), jnp.floating) for x in leaves)
+        flat, unravel = ravel_pytree([x for x, f in zip(leaves, floating) if f])
+        static.update(treedef=treedef, floating=floating, unravel=unravel)
+        return out, (flat, [x for x, f in zip(leaves, floating) if not f])
+
+    def bwd(res, ct):
+        flat, rest = res
+        fl, other = iter(static["unravel"](flat)), iter(rest)
+        leaves = [next(fl) if f else next(other) for f in static["floating"]]
+        return static["treedef"].unflatten(leaves)(ct)
+
+    f = jax.custom_vjp(fn)
+    f.defvjp(fwd, bwd)
+    return f
+
+
 def step_fn(variant: str):
     """``step(theta, x, t, ref) -> (x_next, |e|²)`` of a variant."""
     import functools
@@ -212,10 +259,13 @@ def step_fn(variant: str):
         return plain_step
     if variant == "jax_step":
         return jax.checkpoint(plain_step)
+    if variant == "packed":
+        return _packed(lambda theta, x, t, ref: plain_step(theta, x, t, ref))  # no function argument
     if variant == "implicit":
         return functools.partial(plain_step, acc=_make_accel(_accel_implicit_vjp))
-    if variant == "hand":
-        return functools.partial(_hand_step(), acc=accel)
+    rules = dict(rk4_jax=_jax_accel_vjp, rk4_implicit=_accel_implicit_vjp, hand=_accel_vjp)
+    if variant in rules:
+        return functools.partial(_whole_step(rules[variant]), acc=accel)
     raise ValueError(f"unknown variant {variant!r}; expected one of {VARIANTS}")
 
 
