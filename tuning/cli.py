@@ -177,8 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="drive slew-rate limit [N/s or N·m/s], > 0 (default: none)")
     g.add_argument("--delay", type=int, choices=[0, 1], default=0,
                    help="transport delay of the drive [control periods]; default %(default)s")
-    g.add_argument("--remat", default="segment", choices=["none", "step", "segment"],
-                   help="reverse-mode checkpointing of the scan (memory vs recompute); default %(default)s")
+    # step: 8-10 % cheaper iterations than segment at the CLI's horizons, interleaved (performance.md §21)
+    g.add_argument("--remat", default="step", choices=["none", "step", "segment"],
+                   help="reverse-mode checkpointing of the scan: step keeps one carry per step (3UPS/PU "
+                        "≈ 0.5 MiB, 3-RRC NN-TSMC ≈ 3.3 MiB per rollout and simulated second), segment √N "
+                        "carries (≈ 0.3 MiB, 8-10 %% slower); default %(default)s")
     g.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
 
     g = p.add_argument_group("run")

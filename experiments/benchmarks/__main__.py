@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grad-remat", type=at.checked(at.name_list(("none", "step", "segment"), allow_empty=False)), default="none,step,segment")
     p.add_argument("--grad-batch", type=at.positive_int, default=8, help="rollouts in the loss (the tuning CLI's default)")
     p.add_argument("--grad-batches", type=at.checked(at.int_list()), default="32,128",
-                   help="further batch sizes, each at the first horizon with remat=segment (the CLI's default): "
+                   help="further batch sizes, each at the first horizon with remat=segment (the low-memory policy): "
                         "the gradient/forward ratio against the batch (a batch equal to --grad-batch adds nothing)")
     p.add_argument("--grad-dtype", default="float32", choices=["float32", "float64"])
     p.add_argument("--grad-xla-flags", default="--xla_cpu_use_fusion_emitters=false",

@@ -81,7 +81,8 @@ def max_rel_diff(a, b) -> float:
 def tuning_loss(robot: str, controller: str, horizon: float, batch_size: int = 8):
     """The tuning CLI's loss on a training batch, as the gradient benchmarks time it:
     ``(problem, batch, theta, loss, norms)`` with the robot's default weights, noise and initial
-    error, ``sign_eps`` 1e-3, ``remat=segment``; call ``loss(theta, batch, norms)``."""
+    error, ``sign_eps`` 1e-3, ``remat=segment`` (the CLI's default until docs/results/performance.md §21,
+    kept so that the benchmarks built on it stay comparable); call ``loss(theta, batch, norms)``."""
     import jax
 
     from jaxrobot import robots
