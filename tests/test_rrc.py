@@ -224,6 +224,31 @@ def test_projection_matches_generic_newton_projection():
     np.testing.assert_array_equal(off, x)
 
 
+
+@pytest.mark.parametrize("scale,one_step_enough", [(1e-9, True), (1e-3, False)])
+def test_simulator_projection_takes_one_newton_step(scale, one_step_enough):
+    """The plant's per-period projection (rrc.project_period, one Newton step): from a drift of
+    integrator size (1e-9) it lands where three steps do, on φ = 0 to round-off; from 1e-3 one
+    step is visibly short (quadratic convergence: ≈ κ·1e-6), which is what rrc.project's two
+    steps are for."""
+    assert rrc.plant.project is rrc.project_period
+    p, pd, _ = random_states(16, seed=21)
+    rng = np.random.default_rng(22)
+
+    def onto(p, pd):
+        q = rrc.inverse_kinematics(P, p)
+        return jnp.concatenate([q, jax.jvp(lambda x: rrc.inverse_kinematics(P, x), (p,), (pd,))[1]])
+
+    x = jax.vmap(onto)(p, pd) + jnp.asarray(rng.normal(scale=scale, size=(16, 18)))
+    one = jax.jit(jax.vmap(lambda z: rrc.plant.project(P, z)))(x)
+    three = jax.jit(jax.vmap(lambda z: rrc.project(P, z, iters=3)))(x)
+    phi = float(jnp.abs(jax.vmap(lambda z: rrc.constraint_residual(P, z[:9]))(one)).max())
+    if one_step_enough:
+        np.testing.assert_allclose(one, three, rtol=0, atol=1e-14)
+        assert phi < 1e-14, phi
+    else:
+        assert phi > 1e-9, phi
+
 @jax.jit
 def _reduced_residual(prm, p, pd, tau):
     def one(p, pd, tau):

@@ -33,10 +33,11 @@ nonzero (``without_friction`` gives the nominal frictionless model).
 Simulation (``plant``): state ``(q, q̇)`` (18,); U-K accelerations with
 Baumgarte stabilisation (critically damped, ``alpha = beta = ω_n = 50 rad/s``,
 ``ω_n h = 0.05`` at the default 1 ms RK4 step), and after every control period
-a Newton projection of the passive coordinates (θ_i2, p) onto ``φ = 0`` and of
-their rates onto ``A q̇ = 0``, the actuated angles and rates held (so the
-measured output is not touched). ``params.projection`` (1.0 on, 0.0 off) is a
-traced switch, so stabilised and unstabilised runs can share one compilation.
+a one-step Newton projection (:func:`project_period`) of the passive coordinates
+(θ_i2, p) onto ``φ = 0`` and of their rates onto ``A q̇ = 0``, the actuated
+angles and rates held (so the measured output is not touched).
+``params.projection`` (1.0 on, 0.0 off) is a traced switch, so stabilised and
+unstabilised runs can share one compilation.
 The drift over 5 s of scenario R stays below MODELS.md's 1e-8 m with either
 stabilisation (``tests/test_rrc.py::test_drift_with_and_without_stabilization``;
 figures in ``docs/equations.md``).
@@ -632,6 +633,18 @@ def project(params: Params, state: Array, iters: int = 2) -> Array:
     return state + params.projection * (jnp.concatenate([qp, qdp]) - state)
 
 
+def project_period(params: Params, state: Array) -> Array:
+    """The simulator's projection after each control period: one Newton step of :func:`project`.
+
+    Newton converges quadratically, and after a period of Baumgarte-stabilised RK4 from a projected
+    state the drift is at round-off, so a second step moves the state by round-off only (float64,
+    scenario R, 100 periods: 3e-14; |φ| ≤ 2e-16 either way) while costing 0–8 % (median 4 %) of
+    scenario R's closed-loop throughput (docs/results/performance.md §22). A state far off the constraints needs
+    :func:`project` with more steps.
+    """
+    return project(params, state, iters=1)
+
+
 def extras(params: Params, state: Array, u: Array, d: Array) -> dict:
     """Recorded per control instant (a dict): ``Qc_ideal``, ``Qc_nonideal`` (9,) the U-K
     constraint forces in q [N·m, N]; ``residual`` φ(q) (6,) [m]; ``f_nonideal_actuated``
@@ -703,7 +716,7 @@ def check_path(params: Params, path, times) -> None:
 
 plant = Plant(
     dynamics=dynamics, output=output, control_model=reduced_model, init_state=init_state,
-    extras=extras, project=project, health=health,
+    extras=extras, project=project_period, health=health,
 )
 
 
