@@ -181,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--remat", default="step", choices=["none", "step", "segment"],
                    help="reverse-mode checkpointing of the scan: step keeps one carry per step (3UPS/PU "
                         "≈ 0.5 MiB, 3-RRC NN-TSMC ≈ 3.3 MiB per rollout and simulated second), segment √N "
-                        "carries (≈ 0.3 MiB, 8-10 %% slower); default %(default)s")
+                        "carries (3-RRC, batch 8, 5 s: 14 MiB against step's 133 MiB; 8-10 %% slower); "
+                        "default %(default)s")
     g.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
 
     g = p.add_argument_group("run")

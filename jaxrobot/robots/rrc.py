@@ -639,8 +639,8 @@ def project_period(params: Params, state: Array) -> Array:
     Newton converges quadratically, and after a period of Baumgarte-stabilised RK4 from a projected
     state the drift is at round-off, so a second step moves the state by round-off only (float64,
     scenario R, 100 periods: 3e-14; |φ| ≤ 2e-16 either way) while costing 0–8 % (median 4 %) of
-    scenario R's closed-loop throughput (docs/results/performance.md §22). A state far off the constraints needs
-    :func:`project` with more steps.
+    scenario R's closed-loop throughput (docs/results/performance.md §22). A state far off the
+    constraints needs :func:`project` with more steps.
     """
     return project(params, state, iters=1)
 
