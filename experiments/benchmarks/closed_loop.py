@@ -33,8 +33,12 @@ def sharded_chunk(batch: int, n_devices: int, chunk: int):
     return chunk if per_device % chunk == 0 else None
 
 
-def _layout(spec: dict, pr, batch):
+def _layout(spec: dict, pr, batch, rollouts=None):
     """``(run(gains, batch) -> (final state, MSE, diverged), batch, chunk)`` of a throughput row.
+
+    ``rollouts(problem, gains, sub_batch) -> (final state, MSE, diverged)`` computes a (sub-)batch;
+    default: the closed loop, ``tuning.problem.rollout_batch`` summarised (the benchmark's rows;
+    :mod:`experiments.benchmarks.parts` passes variants).
 
     ``vmap``: ``jit`` of ``tuning.problem.rollout_batch`` as the tuner calls it (one CPU device;
     XLA splits each kernel over its intra-op pool; chunk None). ``sharded``: the same rollouts
@@ -58,8 +62,10 @@ def _layout(spec: dict, pr, batch):
     def summary(tr):
         return tr.final_state, jnp.mean(tr.error ** 2, axis=(1, 2)), tr.diverged
 
+    if rollouts is None:
+        rollouts = lambda pr, gains, b: summary(P.rollout_batch(pr, gains, b))
     if layout == "vmap":
-        return (lambda gains, b: summary(P.rollout_batch(pr, gains, b))), batch, None
+        return (lambda gains, b: rollouts(pr, gains, b)), batch, None
     cfg = pr.scenario.config._replace(unroll_rk4=True)
     pr = pr._replace(scenario=pr.scenario._replace(config=cfg))
     devices = jax.devices()
@@ -78,7 +84,7 @@ def _layout(spec: dict, pr, batch):
 
         def one(x):
             pp = jax.tree_util.tree_map(lambda a, c, s: c if s else a, x.plant_params, const, shared)
-            return summary(P.rollout_batch(pr, gains, x._replace(plant_params=pp)))
+            return rollouts(pr, gains, x._replace(plant_params=pp))
 
         out = jax.lax.map(one, cb)
         return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), out)
