@@ -11,6 +11,7 @@ import pytest
 
 from experiments.benchmarks import closed_loop as cl
 from experiments.benchmarks import parts
+from jaxrobot.control.base import Observation
 from jaxrobot.scenarios import SamplerConfig
 from tuning import problem as P
 
@@ -47,12 +48,10 @@ def test_law_and_model_variants_run_and_differ_from_the_closed_loop(robot):
 
 
 def test_model_controller_returns_the_holding_input():
-    spec = cl._problem("ups_pu", "hclsmc_observer", 5).scenario
-    y, yd = spec.plant.output(spec.model_params, spec.state0)
-    model_fn = lambda y, yd: spec.plant.control_model(spec.model_params, y, yd)
-    from jaxrobot.control.base import Observation
-
-    o = Observation(t=jnp.zeros(()), y=y, yd=yd, ref=spec.reference(jnp.zeros(())))
+    scen = cl._problem("ups_pu", "hclsmc_observer", 5).scenario
+    y, yd = scen.plant.output(scen.model_params, scen.state0)
+    model_fn = lambda y, yd: scen.plant.control_model(scen.model_params, y, yd)
+    o = Observation(t=jnp.zeros(()), y=y, yd=yd, ref=scen.reference(jnp.zeros(())))
     u, _, info = parts.model_controller().step(None, (), o, model_fn, 1e-3)
     m = model_fn(y, yd)
     np.testing.assert_allclose(np.asarray(m.B @ u), np.asarray(m.h), rtol=1e-12, atol=1e-12)

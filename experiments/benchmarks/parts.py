@@ -227,11 +227,9 @@ def main(argv=None) -> dict:
 
 
 def _figure(out_dir: str, results: dict, args) -> None:
-    import matplotlib
+    from experiments.common import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 3.8), squeeze=False)
     for ax, (robot, r) in zip(axes[0], results.items()):
         rates = [r["variants"][v]["steps_per_s"] for v in VARIANTS]
