@@ -70,6 +70,17 @@ def pyplot():
     return plt
 
 
+def save_figure(fig, path: str, dpi: int = 120) -> str:
+    """``fig`` laid out tight, written to ``path`` (PNG) and closed; prints where. Returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    print(f"wrote {path}")
+    return path
+
+
 def to_numpy(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
 

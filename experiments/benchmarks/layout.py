@@ -240,11 +240,9 @@ def main(argv=None) -> dict:
 
 
 def _figure(out_dir: str, rows: list, args) -> None:
-    import matplotlib
+    from experiments.common import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     for l in LAYOUTS:
         ax.plot([r["batch"] for r in rows], [r[l]["steps_per_s"] for r in rows], "o-", label=l)
@@ -255,11 +253,7 @@ def _figure(out_dir: str, rows: list, args) -> None:
     ax.set_title(f"open-loop 3UPS/PU plant, RK4, {args.dtype}, {n} CPU device{'s' if n > 1 else ''}")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    path = os.path.join(out_dir, "layout.png")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    print(f"wrote {path}")
+    save_figure(fig, os.path.join(out_dir, "layout.png"))
 
 
 if __name__ == "__main__":

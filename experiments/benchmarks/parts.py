@@ -227,7 +227,7 @@ def main(argv=None) -> dict:
 
 
 def _figure(out_dir: str, results: dict, args) -> None:
-    from experiments.common import pyplot
+    from experiments.common import pyplot, save_figure
 
     plt = pyplot()
     fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 3.8), squeeze=False)
@@ -241,11 +241,7 @@ def _figure(out_dir: str, results: dict, args) -> None:
         ax.set_title(f"{robot} ({r['controller']}), batch {args.batch}, {args.dtype}")
         ax.legend(loc="lower right")
         ax.grid(True, axis="x", alpha=0.3)
-    fig.tight_layout()
-    path = os.path.join(out_dir, "parts.png")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    print(f"wrote {path}")
+    save_figure(fig, os.path.join(out_dir, "parts.png"))
 
 
 if __name__ == "__main__":
