@@ -21,27 +21,25 @@ def _run(robot, name, n_steps=20, batch=3):
     b = P.make_batch(pr, jax.random.PRNGKey(7), batch, SamplerConfig())
     prv, gains, rollouts = parts.variants(robot, pr)[name]
     run, b, _ = cl._layout(dict(layout="vmap"), prv, b, rollouts)
-    return jax.jit(run)(gains, b)
+    return jax.jit(run)(gains, b), b.state0
 
 
 @pytest.mark.parametrize("robot", sorted(parts.ROBOTS))
 def test_hold_through_the_simulator_ends_where_the_plant_alone_does(robot):
-    hold_final, _, hold_div = _run(robot, "hold")
-    plant_final, _, _ = _run(robot, "plant")
+    (hold_final, _, hold_div), x0 = _run(robot, "hold")
+    (plant_final, _, _), _ = _run(robot, "plant")
     assert not np.any(np.asarray(hold_div))
     # same input, RK4 steps and projection; the simulator's scan and the plain one round alike
     np.testing.assert_allclose(np.asarray(plant_final), np.asarray(hold_final), rtol=1e-12, atol=1e-14)
     # and the robot moved (a held input is no equilibrium of a perturbed robot), so the check has teeth
-    x0 = P.make_batch(cl._problem(robot, parts.ROBOTS[robot][0], 20), jax.random.PRNGKey(7), 3,
-                      SamplerConfig()).state0
     assert float(np.max(np.abs(np.asarray(hold_final) - np.asarray(x0)))) > 1e-9
 
 
 @pytest.mark.parametrize("robot", sorted(parts.ROBOTS))
 def test_law_and_model_variants_run_and_differ_from_the_closed_loop(robot):
-    full = _run(robot, "closed_loop")[0]
+    full = _run(robot, "closed_loop")[0][0]
     for name in ("law", "model"):
-        final, _, div = _run(robot, name)
+        (final, _, div), _ = _run(robot, name)
         assert np.all(np.isfinite(np.asarray(final))) and not np.any(np.asarray(div))
         # a variant that silently ran the full controller would end in the same state
         assert float(np.max(np.abs(np.asarray(final) - np.asarray(full)))) > 1e-9, name
